@@ -36,6 +36,10 @@ FORMULATIONS = ("lagrange", "newton-euler")
 DEFAULT_FORMULATION = "newton-euler"
 
 
+def p_len() -> int:
+    return len(INERTIA_FIELDS)
+
+
 def _sym():
     return (
         ca.SX.sym("mu", 6),
@@ -204,6 +208,31 @@ class Model:
             return self.__dict__["functions"][name]
         except KeyError:
             raise AttributeError(name) from None
+
+    def rk4(self, h: float, steps: int, hold_gravity: bool = False) -> ca.Function:
+        """Open-loop RK4 over ``steps`` steps of ``h`` s, as one Function.
+
+        (mu0, dmu0, tau, p, fr) -> (mu, dmu), each 6 x steps: the state after every step
+        under a constant effort tau, plus g(mu) when ``hold_gravity`` (a weightless robot).
+        """
+        fd, grav = self.functions["forward_dynamics"], self.functions["gravity"]
+        x, tau, p, fr = ca.MX.sym("x", 12), ca.MX.sym("tau", 6), ca.MX.sym("p", p_len()), ca.MX.sym("fr", 5)
+
+        def rate(x):
+            mu, dmu = x[:6], x[6:]
+            effort = tau + grav(mu, p) if hold_gravity else tau
+            return ca.vertcat(dmu, fd(mu, dmu, effort, p, fr))
+
+        k1 = rate(x)
+        k2 = rate(x + h / 2 * k1)
+        k3 = rate(x + h / 2 * k2)
+        k4 = rate(x + h * k3)
+        step = ca.Function("rk4_step", [x, tau, p, fr], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+        run = step.mapaccum("rk4_run", steps)
+        mu0, dmu0 = ca.MX.sym("mu0", 6), ca.MX.sym("dmu0", 6)
+        X = run(ca.vertcat(mu0, dmu0), tau, p, fr)
+        return ca.Function("rk4", [mu0, dmu0, tau, p, fr], [X[:6, :], X[6:, :]],
+                           ["mu0", "dmu0", "tau", "p", "fr"], ["mu", "dmu"])
 
     @staticmethod
     def p(inertia: Inertia = Inertia()) -> np.ndarray:

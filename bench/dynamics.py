@@ -1,0 +1,73 @@
+"""Benchmark of the dynamics model: per-call time and compile time.
+
+    python -m bench.dynamics [--calls 20000]
+
+(Run it as a module: as a script, bench/ would come first on sys.path and this
+file would shadow the dynamics package.)
+
+Per-call times are measured inside one mapped CasADi call (no Python per evaluation),
+and printed as ratios against the virtual machine measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+import numpy as np
+
+
+def per_call(f, n):
+    from dynamics.params import TABLE2, Friction
+
+    F = f.map(n)
+    mu = np.tile(np.array([0.02, -0.01, 0.15, 0.17, -0.09, 0.05])[:, None], (1, n))
+    dmu = np.tile(np.array([0.01, 0.02, -0.01, 0.1, -0.05, 0.2])[:, None], (1, n))
+    args = (mu, dmu, np.zeros((6, n)), TABLE2.vector(), Friction().vector())
+    F(*args)
+    best = np.inf
+    for _ in range(3):
+        t = time.perf_counter()
+        F(*args)
+        best = min(best, time.perf_counter() - t)
+    return best / n
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--calls", type=int, default=20000, help="evaluations per timing (default 20000)")
+    args = parser.parse_args()
+    from dynamics import codegen
+    from dynamics.model import Model
+    from dynamics.params import DESIGNS
+
+    geom = DESIGNS["paper-W3"]
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["RPRS_CACHE_DIR"] = tmp  # a cold cache, so the first compile is measured
+        rows = []
+        for form in ("newton-euler", "lagrange"):
+            t = time.perf_counter()
+            cold = Model(geom, form, compiled=True)
+            t_cold = time.perf_counter() - t
+            codegen._loaded.clear()
+            t = time.perf_counter()
+            Model(geom, form, compiled=True)
+            t_warm = time.perf_counter() - t
+            vm = Model(geom, form, compiled=False)
+            c = per_call(cold.forward_dynamics, args.calls)
+            v = per_call(vm.forward_dynamics, args.calls)
+            rows.append((form, c, v, t_cold, t_warm, vm.symbolic["forward_dynamics"].n_instructions()))
+    base = rows[0][2]
+    print(f"forward dynamics, paper-W3, {args.calls} evaluations per timing; ratios against the "
+          "Newton-Euler VM time of this run")
+    print(f"{'formulation':14s} {'compiled':>12s} {'VM':>12s} {'speed-up':>9s} {'vs NE VM':>9s} "
+          f"{'SX instr':>9s} {'compile cold':>13s} {'from cache':>11s}")
+    for form, c, v, cold, warm, n in rows:
+        print(f"{form:14s} {c * 1e6:9.2f} us {v * 1e6:9.2f} us {v / c:8.1f}x {base / c:8.1f}x {n:9d} "
+              f"{cold:11.1f} s {warm:9.2f} s")
+
+
+if __name__ == "__main__":
+    main()
