@@ -166,25 +166,31 @@ def jacobian(mu, geom: Geometry, lean=(1, 1, 1)) -> np.ndarray:
     ``lean`` picks the branch d_i = rho_i + lean_i * w_i; +1 (inward) is the IK of eq. 5.
     At rho_i = 0 or |h_i| = l the entries are infinite; callers guard with the reach limits.
     """
+    return jacobian_batch(mu, geom.attachments, geom.l, geom.delta, lean)
+
+
+def jacobian_batch(mu, attachments, l, delta=0.0, lean=(1, 1, 1)) -> np.ndarray:
+    """J for arrays of designs: attachments (..., 3 legs, 3) and l (...) broadcast with mu (..., 6)."""
     mu = _as_poses(mu)
-    _, dR = _rotation_and_derivatives(mu[..., 3:])
-    cp = geom.attachments  # (3, 3)
-    C = ik_points(mu, geom)  # (..., 3, 3)
-    cx, cy, h = C[..., 0], C[..., 1], C[..., 2] - geom.delta
+    R, dR = _rotation_and_derivatives(mu[..., 3:])
+    cp = np.asarray(attachments, dtype=float)
+    l = np.asarray(l, dtype=float)[..., None]
+    C = cp @ np.swapaxes(R, -1, -2) + mu[..., None, :3]  # (..., 3 legs, 3); matmul beats einsum here
+    cx, cy, h = C[..., 0], C[..., 1], C[..., 2] - delta
     rho2 = cx * cx + cy * cy
     rho = np.sqrt(rho2)
     with np.errstate(divide="ignore", invalid="ignore"):
-        w = np.sqrt(np.maximum(geom.l**2 - h * h, 0.0))
+        w = np.sqrt(np.maximum(l**2 - h * h, 0.0))
         zero = np.zeros_like(cx)
         dtheta_dC = np.stack([-cy / rho2, cx / rho2, zero], axis=-1)  # (..., 3 legs, 3)
         lean = np.asarray(lean, dtype=float)
         dd_dC = np.stack([cx / rho, cy / rho, -lean * h / w], axis=-1)
     # dC_i/dmu = [I | dR/da c_i | dR/db c_i | dR/dg c_i]  -> (..., 3 legs, 3, 6)
-    dC_dang = np.stack([np.einsum("...jk,ik->...ij", dr, cp) for dr in dR], axis=-1)
+    dC_dang = np.stack([cp @ np.swapaxes(dr, -1, -2) for dr in dR], axis=-1)
     eye = np.broadcast_to(np.eye(3), dC_dang.shape[:-1] + (3,))
     dC_dmu = np.concatenate([eye, dC_dang], axis=-1)
-    J_theta = np.einsum("...ij,...ijk->...ik", dtheta_dC, dC_dmu)
-    J_d = np.einsum("...ij,...ijk->...ik", dd_dC, dC_dmu)
+    J_theta = (dtheta_dC[..., None] * dC_dmu).sum(axis=-2)
+    J_d = (dd_dC[..., None] * dC_dmu).sum(axis=-2)
     return np.concatenate([J_theta, J_d], axis=-2)
 
 
