@@ -26,6 +26,11 @@ from .workspace import BoxReport, box_grid, check_box
 # Eq. 32: 0.04 < r < 0.4, 0.1 < l < 0.8, 0 < d_max < 1 (m).
 EQ32 = np.array([[0.04, 0.4], [0.1, 0.8], [0.0, 1.0]])
 LIMITS = kin.LIMIT_NAMES
+# Distribution indices of SBX crossover and polynomial mutation: larger is more local.
+ETA_CX, ETA_MUT = 30.0, 60.0
+# Stop when the best improved by less than this (relative) over `stall` generations. MATLAB ga
+# uses 1e-6; 1e-4 stops ~3x sooner and still lands within 0.05 % of hand-derived optima.
+STALL_TOL = 1e-4
 # Violations are compared in these units, so that no one limit swamps the others.
 _SCALE = {"elevation": 1.0, "clearance": 0.01, "stroke": 0.1, "singularity": 0.1}
 
@@ -52,7 +57,7 @@ class SizingProblem:
 
     def __post_init__(self):
         o = np.zeros((1, 3)) if self.orientations is None else np.atleast_2d(self.orientations)
-        P = box_grid(self.box, self.n, self.n).reshape(-1, 3)
+        P = np.unique(box_grid(self.box, self.n, self.n).reshape(-1, 3), axis=0)  # a flat box repeats points
         self.poses = np.concatenate([np.repeat(P, len(o), 0), np.tile(o, (len(P), 1))], axis=1)
         self.unit = np.stack([np.cos(self.psi), np.sin(self.psi), np.zeros(3)], axis=1)
         self.evaluations = 0
@@ -81,9 +86,9 @@ class SizingProblem:
             "stroke": np.minimum(d, d_max[:, None, None] - d).min(axis=(1, 2)),
         }
         with np.errstate(divide="ignore", invalid="ignore"):
-            det = np.linalg.det(kin.jacobian_batch(mu[None], cp[:, None], l[:, None], self.delta))
+            det = np.linalg.det(kin.jacobian_designs(mu, r, l, self.delta, self.psi))
             z, at = np.unique(mu[:, 2], return_inverse=True)  # det J(mu_home) depends on the height only
-            det_home = np.linalg.det(kin.jacobian_batch(kin.home(z)[None], cp[:, None], l[:, None], self.delta))
+            det_home = np.linalg.det(kin.jacobian_designs(kin.home(z), r, l, self.delta, self.psi))
             s = det / det_home[:, at]
         out["singularity"] = np.where(np.isfinite(s), s, -np.inf).min(axis=1) - lim.s_min
         self.evaluations += len(X)
@@ -149,6 +154,18 @@ def _evaluate_parallel(problem: SizingProblem, X: np.ndarray, executor: Executor
     return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
+def _stalled(history, stall, tol=STALL_TOL) -> bool:
+    """MATLAB ga's rule: the best changed by less than tol (relative) over the last `stall` generations."""
+    if len(history) <= stall:
+        return False
+    then, now = history[-1 - stall], history[-1]
+    if now["best_violation"] > 0:  # nothing feasible yet: watch the violation instead
+        return then["best_violation"] - now["best_violation"] <= tol * then["best_violation"]
+    if then["best_violation"] > 0:
+        return False
+    return then["best_objective"] - now["best_objective"] <= tol * abs(then["best_objective"])
+
+
 def _ga(problem, rng_seed, pop_size, generations, stall, executor, progress, start_pop=None):
     """One GA run; returns (population X, F, G, history, generations, evaluations)."""
     from deap import tools
@@ -161,22 +178,17 @@ def _ga(problem, rng_seed, pop_size, generations, stall, executor, progress, sta
         X = start_pop if start_pop is not None else lo + (hi - lo) * np.array(
             [[random.random() for _ in range(3)] for _ in range(pop_size)])
         F, G = _evaluate_parallel(problem, X, executor)
-        best_key, since = None, 0
         for gen in range(1, generations + 1):
             V = problem.violation(G)
             order = np.lexsort((F, V))  # Deb: feasible first, then less violation, then objective
             rank = np.empty(pop_size, int)
             rank[order] = np.arange(pop_size)
             b = order[0]
-            key = (V[b], F[b])
-            improved = best_key is None or key[0] < best_key[0] - 1e-12 or (
-                key[0] <= best_key[0] and key[1] < best_key[1] - 1e-7 * abs(best_key[1]))
-            best_key, since = (key, 0) if improved else (best_key, since + 1)
             history.append({"generation": gen, "best_objective": float(F[b]), "best_violation": float(V[b]),
                             "feasible_share": float(np.mean(V == 0)), "evaluations": problem.evaluations})
             if progress:
                 progress(history[-1])
-            if since >= stall:
+            if _stalled(history, stall):
                 break
 
             def pick():  # binary tournament on rank
@@ -186,12 +198,12 @@ def _ga(problem, rng_seed, pop_size, generations, stall, executor, progress, sta
             children = [X[k].copy() for k in order[:elite]]
             while len(children) < elite + n_cross:
                 a, c = list(pick()), list(pick())
-                tools.cxSimulatedBinaryBounded(a, c, eta=15.0, low=list(lo), up=list(hi))
+                tools.cxSimulatedBinaryBounded(a, c, eta=ETA_CX, low=list(lo), up=list(hi))
                 children += [np.array(a), np.array(c)]
             children = children[:elite + n_cross]
             while len(children) < pop_size:
                 m = list(pick())
-                tools.mutPolynomialBounded(m, eta=20.0, low=list(lo), up=list(hi), indpb=1.0)
+                tools.mutPolynomialBounded(m, eta=ETA_MUT, low=list(lo), up=list(hi), indpb=1.0)
                 children.append(np.array(m))
             X = np.clip(np.array(children), lo, hi)
             F, G = _evaluate_parallel(problem, X, executor)
@@ -201,7 +213,8 @@ def _ga(problem, rng_seed, pop_size, generations, stall, executor, progress, sta
 def optimize(
     box: Box, orientations=None, *, seed: int = 1, pop: int = 50, generations: int = 300, stall: int = 50,
     workers: int = 1, method: str = "ga", d_max_bound: float = 1.0, limits: ReachLimits = ReachLimits(),
-    n: int = 11, progress=None, rounds: int = 12, executor: Executor | None = None,
+    n: int = 11, progress=None, rounds: int = 12, executor: Executor | None = None, relax: bool = True,
+    upper=None,
 ) -> SizingResult:
     """Size a design for a box workspace and certify it.
 
@@ -215,6 +228,8 @@ def optimize(
     d_max_bound : upper bound on the stroke, m (eq. 32: 1 m)
     n : scan grid points per axis
     progress : called with a dict per generation
+    relax : when nothing is feasible, run again with wider upper bounds to tell whether a
+        bound binds, and what bound would admit a design
     """
     if method not in ("ga", "de"):
         raise ValueError(f"method must be 'ga' or 'de', got {method!r}")
@@ -222,6 +237,8 @@ def optimize(
         raise ValueError(f"d_max bound must be a positive length in m, got {d_max_bound}")
     t0 = time.perf_counter()
     problem = SizingProblem(box, orientations, limits, n)
+    if upper is not None:
+        problem.bounds[:, 1] = upper
     problem.bounds[2, 1] = d_max_bound
     own = None
     if executor is None and workers > 1:
@@ -260,10 +277,33 @@ def optimize(
             message += f"; at the upper bound of {', '.join(on_bound)}"
     else:
         message = f"no feasible design found: {', '.join(binding)} cannot be met within the bounds"
+        if relax:
+            # The pool this call made is shut down by now: the rerun makes its own from `workers`.
+            message = _relaxed_hint(box, orientations, seed, pop, generations, stall, limits, n, problem.bounds,
+                                    binding, None if own is not None else executor, workers)
     return SizingResult(
         Geometry(r=float(x[0]), l=float(x[1]), d_max=float(max(x[2], 1e-9))) if feasible else None,
         x, float(F[b]), certified, feasible, problem.evaluations, time.perf_counter() - t0, gens, history,
         report, binding, message, method)
+
+
+RELAXED_UPPER = np.array([1.0, 2.0, 3.0])  # r, l, d_max: far past any design eq. 32 admits
+
+
+def _relaxed_hint(box, orientations, seed, pop, generations, stall, limits, n, bounds, binding, executor, workers):
+    """Why nothing is feasible: a bound (and which value would admit a design), or the limits themselves."""
+    relaxed = optimize(box, orientations, seed=seed, pop=pop, generations=generations, stall=stall,
+                       d_max_bound=RELAXED_UPPER[2], limits=limits, n=n, executor=executor, workers=workers,
+                       relax=False, upper=RELAXED_UPPER)
+    if not relaxed.feasible:
+        return (f"no feasible design: {', '.join(relaxed.binding or binding)} cannot be met by any r < "
+                f"{RELAXED_UPPER[0]:g} m, l < {RELAXED_UPPER[1]:g} m, d_max < {RELAXED_UPPER[2]:g} m")
+    names = ("r", "l", "d_max")
+    flags = {"r": "(r has no flag)", "l": "(l has no flag)", "d_max": "--d-max-bound"}
+    over = [(k, relaxed.x[k]) for k in range(3) if relaxed.x[k] > bounds[k, 1]]
+    parts = [f"{names[k]} < {bounds[k, 1]:g} m binds: the best design needs {names[k]} = {v:.4f} m "
+             f"({flags[names[k]]} {math.ceil(v * 1000) / 1000:.3f} admits one)" for k, v in over]
+    return "infeasible within the bounds: " + "; ".join(parts) + f" [limits in tension: {', '.join(binding)}]"
 
 
 def _de(problem, seed, pop, generations, progress):

@@ -175,7 +175,7 @@ def jacobian_batch(mu, attachments, l, delta=0.0, lean=(1, 1, 1)) -> np.ndarray:
     R, dR = _rotation_and_derivatives(mu[..., 3:])
     cp = np.asarray(attachments, dtype=float)
     l = np.asarray(l, dtype=float)[..., None]
-    C = cp @ np.swapaxes(R, -1, -2) + mu[..., None, :3]  # (..., 3 legs, 3); matmul beats einsum here
+    C = cp @ np.swapaxes(R, -1, -2) + mu[..., None, :3]  # (..., 3 legs, 3)
     cx, cy, h = C[..., 0], C[..., 1], C[..., 2] - delta
     rho2 = cx * cx + cy * cy
     rho = np.sqrt(rho2)
@@ -185,13 +185,43 @@ def jacobian_batch(mu, attachments, l, delta=0.0, lean=(1, 1, 1)) -> np.ndarray:
         dtheta_dC = np.stack([-cy / rho2, cx / rho2, zero], axis=-1)  # (..., 3 legs, 3)
         lean = np.asarray(lean, dtype=float)
         dd_dC = np.stack([cx / rho, cy / rho, -lean * h / w], axis=-1)
-    # dC_i/dmu = [I | dR/da c_i | dR/db c_i | dR/dg c_i]  -> (..., 3 legs, 3, 6)
-    dC_dang = np.stack([cp @ np.swapaxes(dr, -1, -2) for dr in dR], axis=-1)
-    eye = np.broadcast_to(np.eye(3), dC_dang.shape[:-1] + (3,))
-    dC_dmu = np.concatenate([eye, dC_dang], axis=-1)
-    J_theta = (dtheta_dC[..., None] * dC_dmu).sum(axis=-2)
-    J_d = (dd_dC[..., None] * dC_dmu).sum(axis=-2)
-    return np.concatenate([J_theta, J_d], axis=-2)
+    # dC_i/dmu = [I | dR/da c_i | dR/db c_i | dR/dg c_i]; row g of a leg times it is
+    # [g | (g dR/da) . c_i | ...], formed without the (..., 3, 3, 6) intermediate.
+    def rows(grad):
+        ang = [((grad @ dr) * cp).sum(axis=-1) for dr in dR]  # each (..., 3 legs)
+        return np.concatenate([grad, np.stack(ang, axis=-1)], axis=-1)  # (..., 3 legs, 6)
+
+    return np.concatenate([rows(dtheta_dC), rows(dd_dC)], axis=-2)
+
+
+def jacobian_designs(mu, r, l, delta=0.0, psi=(0.0, 2 * math.pi / 3, 4 * math.pi / 3)) -> np.ndarray:
+    """J of many designs at many poses: r, l of shape (pop,), mu (npts, 6) -> (pop, npts, 6, 6).
+
+    The attachments are r u_i, so dR/dangle c_i = r (dR/dangle u_i): the pose-only parts are
+    formed once for all designs. Same values as jacobian_batch, far less work for a GA.
+    """
+    mu = _as_poses(mu)
+    r = np.asarray(r, dtype=float)[:, None, None]
+    l = np.asarray(l, dtype=float)[:, None, None]
+    unit = np.stack([np.cos(psi), np.sin(psi), np.zeros(3)], axis=1)
+    R, dR = _rotation_and_derivatives(mu[:, 3:])
+    o = unit @ np.swapaxes(R, -1, -2)  # R u_i, (npts, 3 legs, 3)
+    v = [unit @ np.swapaxes(dr, -1, -2) for dr in dR]  # dR u_i, each (npts, 3 legs, 3)
+    cx = mu[None, :, None, 0] + r * o[None, ..., 0]
+    cy = mu[None, :, None, 1] + r * o[None, ..., 1]
+    h = mu[None, :, None, 2] + r * o[None, ..., 2] - delta
+    rho2 = cx * cx + cy * cy
+    rho = np.sqrt(rho2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.sqrt(np.maximum(l * l - h * h, 0.0))
+        grads = ((-cy / rho2, cx / rho2, 0.0), (cx / rho, cy / rho, -h / w))
+    J = np.empty(cx.shape[:2] + (6, 6))
+    for block, (gx, gy, gz) in enumerate(grads):
+        rows = slice(3 * block, 3 * block + 3)
+        J[..., rows, 0], J[..., rows, 1], J[..., rows, 2] = gx, gy, gz
+        for k, vk in enumerate(v):
+            J[..., rows, 3 + k] = r * (gx * vk[..., 0] + gy * vk[..., 1] + gz * vk[..., 2])
+    return J
 
 
 def ik_points(mu, geom: Geometry) -> np.ndarray:

@@ -197,6 +197,71 @@ def cmd_model(args) -> int:
     return 0
 
 
+def _orientation_set(args) -> np.ndarray | None:
+    """Orientations (rad) from --orientations FILE or --tilt/--yaw; None means zero only."""
+    if args.orientations is not None:
+        try:
+            rows = np.atleast_2d(np.loadtxt(args.orientations, delimiter=None if not str(args.orientations)
+                                            .endswith(".csv") else ",", ndmin=2))
+        except (OSError, ValueError) as e:
+            raise UsageError(f"--orientations: cannot read {args.orientations}: {e}") from None
+        if rows.shape[1] != 3 or not np.all(np.isfinite(rows)):
+            raise UsageError("--orientations: the file needs rows of three finite angles ALPHA BETA GAMMA in deg")
+        return rows * DEG
+    if args.tilt is None and args.yaw is None:
+        return None
+    tilt, yaw = (args.tilt or 0.0) * DEG, (args.yaw or 0.0) * DEG
+    if tilt < 0 or yaw < 0:
+        raise UsageError("--tilt and --yaw are magnitudes in deg; give them non-negative")
+    # Every yaw of -yaw, 0, +yaw with no tilt and with the tilt about eight horizontal directions.
+    dirs = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    tilts = [(0.0, 0.0)] + ([(tilt * np.cos(a), tilt * np.sin(a)) for a in dirs] if tilt > 0 else [])
+    yaws = sorted({-yaw, 0.0, yaw})
+    return np.array([(a, b, c) for a in yaws for b, c in tilts])
+
+
+def cmd_optimize(args) -> int:
+    from design.optimize import optimize
+
+    box = _box(args)
+    orientations = _orientation_set(args)
+    if args.pop < 4 or args.generations < 1 or args.workers < 1:
+        raise UsageError("--pop needs at least 4, --generations and --workers at least 1")
+
+    tty = sys.stderr.isatty()
+
+    def progress(h):
+        if args.quiet or not (tty or h["generation"] % 25 == 1):
+            return
+        share = "" if np.isnan(h["feasible_share"]) else f", feasible {100 * h['feasible_share']:3.0f} %"
+        line = (f"  generation {h['generation']:4d}: best r + l + d_max = {h['best_objective']:.5f} m, "
+                f"violation {h['best_violation']:.3g}{share}")
+        print(f"\r{line}   " if tty else line, end="" if tty else "\n", file=sys.stderr, flush=True)
+
+    try:
+        res = optimize(box, orientations, seed=args.seed, pop=args.pop, generations=args.generations,
+                       workers=args.workers, method=args.method, d_max_bound=args.d_max_bound, progress=progress)
+    except KeyboardInterrupt:
+        print("\nrprs optimize: interrupted; nothing was written", file=sys.stderr)
+        return 130
+    finally:
+        if tty and not args.quiet:
+            print(file=sys.stderr)
+    keys = ("r", "l", "d_max", "objective", "certified", "evaluations", "seconds")
+    d = res.as_dict()
+    payload = {k: d[k] for k in keys} | {"feasible": res.feasible, "message": res.message, "method": res.method,
+                                         "generations": res.generations, "binding": res.binding}
+    lines = [f"r = {res.x[0]:.5f} m, l = {res.x[1]:.5f} m, d_max = {res.x[2]:.5f} m",
+             f"objective r + l + d_max = {res.objective:.5f} m",
+             f"certified: {str(res.certified).lower()} ({res.message})",
+             f"{res.evaluations} evaluations, {res.generations} generations, {res.seconds:.1f} s ({res.method})"]
+    _emit(args, payload, "\n".join(lines))
+    if not res.feasible:
+        print(f"rprs optimize: {res.message}", file=sys.stderr)
+        return 1
+    return 0
+
+
 # ----------------------------------------------------------------------------- parser
 
 
@@ -252,6 +317,29 @@ def build_parser() -> argparse.ArgumentParser:
                    help="use the compiled C library (compiled once and cached) instead of CasADi's VM")
     _add_design(p)
     p.set_defaults(run=cmd_model)
+
+    p = sub.add_parser("optimize", help="size r, l and d_max for a box workspace (GA, certified)",
+                       description="Minimise r + l + d_max so that every pose of the workspace meets every reach "
+                                   "limit. A DEAP genetic algorithm (or scipy's differential evolution) scans the "
+                                   "box; the answer is certified by the exact box check. Exits 1 when no design "
+                                   "is feasible, saying which limit or bound binds.")
+    w = p.add_mutually_exclusive_group(required=True)
+    w.add_argument("--workspace", choices=list(WORKSPACES), help="Table 1's workspaces")
+    w.add_argument("--box", nargs=6, type=_finite, metavar=("XMIN", "XMAX", "YMIN", "YMAX", "ZMIN", "ZMAX"),
+                   help="a box of platform positions, m")
+    o = p.add_mutually_exclusive_group()
+    o.add_argument("--orientations", metavar="FILE", help="rows of ALPHA BETA GAMMA (deg) held over the box")
+    o.add_argument("--tilt", type=_finite, help="also hold tilts of this many deg about 8 horizontal axes")
+    p.add_argument("--yaw", type=_finite, help="also hold yaws of +- this many deg")
+    p.add_argument("--seed", type=int, default=1, help="seed of every random draw (default 1)")
+    p.add_argument("--pop", type=int, default=50, help="population (default 50)")
+    p.add_argument("--generations", type=int, default=300, help="generation cap (default 300 = 100 x 3 variables)")
+    p.add_argument("--workers", type=int, default=1, help="processes evaluating the population (default 1)")
+    p.add_argument("--method", choices=["ga", "de"], default="ga",
+                   help="ga: DEAP genetic algorithm; de: scipy differential evolution (the baseline)")
+    p.add_argument("--d-max-bound", type=_finite, default=1.0, help="upper bound on d_max, m (eq. 32: 1)")
+    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    p.set_defaults(run=cmd_optimize)
 
     for p in sub.choices.values():
         p.add_argument("--json", action="store_true", help="print one JSON object, SI units (m, rad)")

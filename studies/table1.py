@@ -1,0 +1,162 @@
+"""Regenerate Table 1: optimised geometry for the three workspaces, beside the paper's.
+
+    python -m studies.table1 [--out results] [--quick]
+
+Writes results/table1.csv and results/table1.md, then table1_convergence.png and
+table1_margins.png, and prints where. Our designs are certified against the reach
+limits of SPEC section 1. The paper's three designs are checked against the same
+limits and shown beside ours; they break clearance and the singularity margin.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from design.optimize import optimize
+from design.workspace import check_box
+from dynamics import kinematics as kin
+from dynamics.params import DESIGNS, PAPER_DESIGN_FOR, WORKSPACES, Geometry
+
+from ._io import markdown_table, save_figure, write_text
+
+RELAXED_D_MAX = 1.1  # m: admits W3 (SPEC section 7), reported beside the eq. 32 run
+
+
+def _row(ws, source, geom: Geometry | None, objective, report, result=None, note=""):
+    box = WORKSPACES[ws]
+    row = {"workspace": ws, "x": f"[{box.xmin:g}, {box.xmax:g}]", "y": f"[{box.ymin:g}, {box.ymax:g}]",
+           "z": f"[{box.zmin:g}, {box.zmax:g}]", "source": source,
+           "r_m": np.nan if geom is None else geom.r, "l_m": np.nan if geom is None else geom.l,
+           "d_max_m": np.nan if geom is None else geom.d_max, "r+l+d_max_m": objective}
+    if report is not None:
+        row["feasible"] = report.feasible
+        row["broken_limits"] = ", ".join(report.broken) or "none"
+        row["min_s"] = report.worst["singularity"].margin + 0.05
+        row["clearance_margin_m"] = report.worst["clearance"].margin
+    else:
+        row.update(feasible=False, broken_limits="-", min_s=np.nan, clearance_margin_m=np.nan)
+    row["evaluations"] = result.evaluations if result else np.nan
+    row["seconds"] = round(result.seconds, 1) if result else np.nan
+    row["note"] = note
+    return row
+
+
+def main(out_dir="results", budget="full") -> list[Path]:
+    """Run the study; budget "quick" shrinks the GA (for tests) and skips the DE baseline."""
+    out = Path(out_dir)
+    quick = budget == "quick"
+    ga_opts = dict(pop=20, generations=40, stall=15) if quick else {}
+    rows, histories = [], {}
+    for ws, box in WORKSPACES.items():
+        paper = DESIGNS[PAPER_DESIGN_FOR[ws]]
+        paper_report = check_box(paper, box, n_xy=41 if quick else 81)
+        rows.append(_row(ws, "paper", paper, paper.r + paper.l + paper.d_max, paper_report,
+                         note="the paper's Table 1 design, checked against our limits"))
+        for method in ("ga",) if quick else ("ga", "de"):
+            print(f"table1: {ws} with {method} ...", file=sys.stderr, flush=True)
+            res = optimize(box, seed=1, method=method, **ga_opts)
+            histories[(ws, method, 1.0)] = res.history
+            rows.append(_row(ws, f"ours ({method}, d_max < 1 m)", res.geometry, res.objective if res.feasible
+                             else np.nan, res.report if res.feasible else None, res, res.message))
+            if not res.feasible and method == "ga":
+                res2 = optimize(box, seed=1, method=method, d_max_bound=RELAXED_D_MAX, **ga_opts)
+                histories[(ws, method, RELAXED_D_MAX)] = res2.history
+                rows.append(_row(ws, f"ours ({method}, d_max < {RELAXED_D_MAX:g} m)", res2.geometry,
+                                 res2.objective, res2.report, res2, res2.message))
+    df = pd.DataFrame(rows)
+    paths = [write_text(out / "table1.csv", df.to_csv(index=False))]
+    md = ["# Table 1: optimised geometry (ours) beside the paper's", "",
+          "Reach limits (SPEC section 1): link elevation 5-75 deg, axis clearance >= 5 mm, stroke "
+          "0 <= d <= d_max, forward-singularity margin s >= 0.05. The paper's designs are checked "
+          "against the same limits: they break clearance and contain the forward singularity "
+          "(|P_xy| = r inside the box). Within eq. 32's bound d_max < 1 m no design admits W3; "
+          "the row below it relaxes the bound.", "",
+          markdown_table(df.drop(columns=["x", "y", "z"]))]
+    paths.append(write_text(out / "table1.md", "\n".join(md)))
+    paths.append(_convergence_figure(histories, out / "table1_convergence.png"))
+    ours = {r["workspace"]: r for r in rows if r["source"].startswith("ours (ga") and r["feasible"]}
+    paths.append(_margins_figure(ours, out / "table1_margins.png"))
+    print("\nTable 1, r / l / d_max in m (paper's value beside ours):")
+    for ws in WORKSPACES:
+        p = DESIGNS[PAPER_DESIGN_FOR[ws]]
+        o = ours.get(ws)
+        mine = "no certified design" if o is None else f"{o['r_m']:.3f} / {o['l_m']:.3f} / {o['d_max_m']:.3f}"
+        print(f"  {ws}: ours {mine}   paper {p.r:.3f} / {p.l:.3f} / {p.d_max:.3f}")
+    for p in paths:
+        print(f"wrote {p}")
+    return paths
+
+
+def _convergence_figure(histories, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for (ws, method, bound), h in histories.items():
+        gen = [x["generation"] for x in h]
+        best = [x["best_objective"] if x["best_violation"] == 0 else np.nan for x in h]
+        ax.plot(gen, best, label=f"{ws} {method.upper()} (d_max < {bound:g} m)",
+                ls="-" if method == "ga" else "--")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("best feasible r + l + d_max (m)")
+    ax.set_title("Geometry optimisation: convergence")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def _margins_figure(ours, path):
+    """s(mu) over each workspace's xy at mid height, our design above the paper's."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 3, figsize=(12, 7.5), constrained_layout=True)
+    for j, (ws, box) in enumerate(WORKSPACES.items()):
+        designs = [("ours", None if ws not in ours else Geometry(ours[ws]["r_m"], ours[ws]["l_m"],
+                                                                   ours[ws]["d_max_m"])),
+                   ("paper", DESIGNS[PAPER_DESIGN_FOR[ws]])]
+        for i, (label, geom) in enumerate(designs):
+            ax = axes[i, j]
+            if geom is None:
+                ax.set_axis_off()
+                continue
+            pad = 0.15 * (box.xmax - box.xmin)
+            x = np.linspace(box.xmin - pad, box.xmax + pad, 161)
+            y = np.linspace(box.ymin - pad, box.ymax + pad, 161)
+            X, Y = np.meshgrid(x, y)
+            zmid = 0.5 * (box.zmin + box.zmax)
+            mu = np.stack([X, Y, np.full_like(X, zmid), 0 * X, 0 * X, 0 * X], axis=-1)
+            s = np.clip(kin.singularity_measure(mu, geom), -1, 1.5)
+            cs = ax.contourf(X, Y, s, levels=np.linspace(-1, 1.5, 26), cmap="RdBu")
+            ax.contour(X, Y, s, levels=[0.05], colors="k", linewidths=1)
+            ax.plot([box.xmin, box.xmax, box.xmax, box.xmin, box.xmin],
+                    [box.ymin, box.ymin, box.ymax, box.ymax, box.ymin], "g-", lw=2)
+            t = np.linspace(0, 2 * np.pi, 200)
+            ax.plot(geom.r * np.cos(t), geom.r * np.sin(t), "k:", lw=1)
+            ax.set_aspect("equal")
+            ax.set_title(f"{ws}, {label}: r={geom.r:.3f}, l={geom.l:.3f} m", fontsize=9)
+            ax.set_xlabel("x (m)")
+            ax.set_ylabel("y (m)")
+    fig.colorbar(cs, ax=axes, shrink=0.6, label="s = det J / det J(home) at mid height (black: s = 0.05)")
+    fig.suptitle("Forward-singularity margin over each workspace (green box); dotted: |P_xy| = r")
+    return save_figure(fig, path)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="results", help="output folder (default results/)")
+    ap.add_argument("--quick", action="store_true", help="a small GA and no DE baseline, for a fast check")
+    a = ap.parse_args()
+    try:
+        main(a.out, "quick" if a.quick else "full")
+    except KeyboardInterrupt:
+        sys.exit("table1: interrupted; files already written are complete, the rest were not started")
