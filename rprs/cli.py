@@ -262,6 +262,43 @@ def cmd_optimize(args) -> int:
     return 0
 
 
+def cmd_simulate(args) -> int:
+    from control.paths import path as make_path
+    from control.simulate import Disturbances, simulate
+
+    geom = _geometry(args)
+    if args.estimate_scale <= 0 or args.payload < 0 or (args.duration is not None and args.duration <= 0):
+        raise UsageError("--estimate-scale and --duration must be positive, --payload non-negative")
+    if args.omega <= 0 or args.orientation_scale < 0:
+        raise UsageError("--omega must be positive (rad/s) and --orientation-scale non-negative")
+    path = make_path(args.path, args.omega, args.orientation_scale)
+    dist = Disturbances.off() if args.no_noise else Disturbances()
+    try:
+        res = simulate(path, args.controller, geom, duration=args.duration, estimate_scale=args.estimate_scale,
+                       payload=args.payload, disturbances=dist, seed=args.seed)
+    except KeyboardInterrupt:
+        print("rprs simulate: interrupted; nothing was written", file=sys.stderr)
+        return 130
+    summary = res.summary()
+    if args.out:
+        from pathlib import Path
+
+        out = Path(args.out) / f"{res.path}_{res.controller}.csv"
+        res.to_csv(out)
+        summary["csv"] = str(out)
+    crossings = ", ".join(f"{t:.2f}" for t in res.singular_crossings) or "none"
+    peak = " ".join(f"{v:.3g}" for v in res.peak_rho)
+    lines = [f"{res.controller.upper()} on the {res.path}: kappa_rms = {res.kappa_rms_mm:.4f} mm, "
+             f"phi_rms = {res.phi_rms_deg:.4f} deg",
+             f"{res.steps} steps in {res.seconds:.2f} s; " + ("completed" if res.completed else str(res.stop)),
+             f"forward-singularity crossings at t = {crossings} s",
+             f"peak |rho| per joint (N m x3, N x3): {peak}"]
+    if args.out:
+        lines.append(f"wrote {summary['csv']}")
+    _emit(args, summary, "\n".join(lines))
+    return 0
+
+
 # ----------------------------------------------------------------------------- parser
 
 
@@ -340,6 +377,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--d-max-bound", type=_finite, default=1.0, help="upper bound on d_max, m (eq. 32: 1)")
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
     p.set_defaults(run=cmd_optimize)
+
+    p = sub.add_parser("simulate", help="run a controller on a path in closed loop (compiled, 1 ms steps)",
+                       description="CTC, PCWO or PC on the task-space plant with RK4 at Ts = 1 ms, SPEC's noise "
+                                   "and external disturbance (seeded), friction, and a 0.9 model estimate. Prints "
+                                   "the RMS errors of eqs. 39-40, the forward-singularity crossings and the peak "
+                                   "joint efforts.")
+    p.add_argument("--path", choices=["circle", "polygon"], required=True)
+    p.add_argument("--controller", choices=["ctc", "pcwo", "pc"], required=True)
+    p.add_argument("--omega", type=_finite, default=0.1, help="circle frequency, rad/s as in eq. 33 (default 0.1)")
+    p.add_argument("--orientation-scale", type=_finite, default=1.0,
+                   help="multiply the circle's orientation amplitudes (SPEC uses 0.2 on vp)")
+    p.add_argument("--duration", type=_finite, help="s (default: the path's own, 100 or 120)")
+    p.add_argument("--estimate-scale", type=_finite, default=0.9, help="controller's masses and inertias x this")
+    p.add_argument("--payload", type=_finite, default=0.0, help="kg at P, carried by the true plant only")
+    p.add_argument("--no-noise", action="store_true",
+                   help="deterministic mode: noise and external disturbance off (friction stays)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    p.add_argument("--out", help="folder for the time series CSV")
+    _add_design(p)
+    p.set_defaults(run=cmd_simulate)
 
     for p in sub.choices.values():
         p.add_argument("--json", action="store_true", help="print one JSON object, SI units (m, rad)")
