@@ -15,3 +15,20 @@ def test_table1_quick_writes_csv_markdown_and_figures(tmp_path):
     ours = df[df.source.str.startswith("ours") & df.feasible]
     assert set(ours.workspace) == {"W1", "W2", "W3"}
     assert not list(tmp_path.glob(".*.tmp"))  # no half-written file left behind
+
+
+def test_table4_and_figures_quick_write_their_files(tmp_path):
+    from studies import figures, table4
+
+    paths = table4.main(tmp_path, "quick")
+    assert {p.name for p in paths} == {"table4.csv", "table4.md"}
+    df = pd.read_csv(tmp_path / "table4.csv")
+    assert len(df) == 12 and df.completed.all()
+    assert (df.paper_kappa_rms_mm > 0).all()  # the paper's values printed beside ours
+    text = (tmp_path / "table4.md").read_text()
+    assert "85 %" in text and "crossings at t = 4." in text
+    circle = df[df.path == "circle"]
+    assert ((circle.first_crossing_s > 4.2) & (circle.first_crossing_s < 4.5)).all()  # SPEC: t ~ 4.4 s
+    paths = figures.main(tmp_path, "quick")
+    assert {p.name for p in paths} == {"fig5_circle.png", "fig6_polygon.png", "fig7_error_norms.png"}
+    assert all(p.stat().st_size > 10_000 for p in paths)

@@ -1,0 +1,107 @@
+"""Figs 5-7: desired and actual paths, per coordinate, and the pose-error norms against time.
+
+    python -m studies.figures [--out results] [--quick]
+
+Runs CTC, PCWO and PC on the circle and the polygon (paper-W3, disturbances on, seed 0)
+and writes fig5_circle.png, fig6_polygon.png and fig7_error_norms.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from control.simulate import CONTROLLERS
+
+from ._io import save_figure
+from .table4 import run_all
+
+COLORS = {"ctc": "tab:red", "pcwo": "tab:orange", "pc": "tab:blue"}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def tracking_figure(results: dict, title: str):
+    """3-D path and each coordinate against time; results maps controller -> SimulationResult."""
+    plt = _plt()
+    fig = plt.figure(figsize=(13, 7.5), constrained_layout=True)
+    grid = fig.add_gridspec(3, 4)
+    ax3 = fig.add_subplot(grid[:, :2], projection="3d")
+    ref = next(iter(results.values()))
+    ax3.plot(*(1e3 * ref.mu_r[:, :3].T), "k--", lw=1.5, label="desired")
+    for c, r in results.items():
+        ax3.plot(*(1e3 * r.mu[:, :3].T), color=COLORS[c], lw=1, label=c.upper())
+    ax3.set_xlabel("x (mm)")
+    ax3.set_ylabel("y (mm)")
+    ax3.set_zlabel("z (mm)")
+    ax3.legend()
+    names = ["x (mm)", "y (mm)", "z (mm)", "alpha (deg)", "beta (deg)", "gamma (deg)"]
+    scale = [1e3] * 3 + [180 / np.pi] * 3
+    for j in range(6):
+        ax = fig.add_subplot(grid[j % 3, 2 + j // 3])
+        ax.plot(ref.t, scale[j] * ref.mu_r[:, j], "k--", lw=1.2)
+        for c, r in results.items():
+            ax.plot(r.t, scale[j] * r.mu[:, j], color=COLORS[c], lw=0.8)
+        ax.set_ylabel(names[j])
+        ax.grid(alpha=0.3)
+        if j % 3 == 2:
+            ax.set_xlabel("t (s)")
+    fig.suptitle(title)
+    return fig
+
+
+def error_figure(runs: dict):
+    plt = _plt()
+    fig, axes = plt.subplots(2, 2, figsize=(12, 6.5), sharex="col", constrained_layout=True)
+    for col, path in enumerate(("circle", "polygon")):
+        for c in CONTROLLERS:
+            r = runs[(path, c, "disturbed")]
+            axes[0, col].semilogy(r.t, 1e3 * r.position_error + 1e-6, color=COLORS[c], lw=0.8, label=c.upper())
+            axes[1, col].semilogy(r.t, np.degrees(r.orientation_error) + 1e-7, color=COLORS[c], lw=0.8)
+        for t in runs[(path, "pc", "disturbed")].singular_crossings:
+            for ax in axes[:, col]:
+                ax.axvline(t, color="gray", ls=":", lw=0.8)
+        axes[0, col].set_title(f"{path} (dotted: forward-singularity crossings)")
+        axes[0, col].set_ylabel("|p_r - p| (mm)")
+        axes[1, col].set_ylabel("|o_r - o| (deg)")
+        axes[1, col].set_xlabel("t (s)")
+        axes[0, col].legend()
+        for ax in axes[:, col]:
+            ax.grid(alpha=0.3, which="both")
+    fig.suptitle("Fig. 7: norms of the pose errors against time (paper-W3, disturbances on, seed 0)")
+    return fig
+
+
+def main(out_dir="results", budget="full") -> list[Path]:
+    out = Path(out_dir)
+    runs = run_all(10.0 if budget == "quick" else None, modes=("disturbed",))
+    paths = []
+    for fig_no, path in ((5, "circle"), (6, "polygon")):
+        res = {c: runs[(path, c, "disturbed")] for c in CONTROLLERS}
+        fig = tracking_figure(res, f"Fig. {fig_no}: {path}, desired (dashed) and actual, paper-W3")
+        paths.append(save_figure(fig, out / f"fig{fig_no}_{path}.png"))
+    paths.append(save_figure(error_figure(runs), out / "fig7_error_norms.png"))
+    for p in paths:
+        print(f"wrote {p}")
+    return paths
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="results", help="output folder (default results/)")
+    ap.add_argument("--quick", action="store_true", help="first 10 s of each path only")
+    a = ap.parse_args()
+    try:
+        main(a.out, "quick" if a.quick else "full")
+    except KeyboardInterrupt:
+        sys.exit("figures: interrupted; files already written are complete, the rest were not started")
