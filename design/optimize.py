@@ -135,14 +135,16 @@ class SizingResult:
 
 
 @contextlib.contextmanager
-def _seeded_global_random(seed: int):
-    """DEAP's operators draw from the random module: seed it for this run, then put it back."""
-    state = random.getstate()
-    random.seed(seed)
+def _deap_random(rnd: random.Random):
+    """DEAP's operators draw from the random module: point them at this run's own generator."""
+    from deap.tools import crossover, mutation
+
+    saved = crossover.random, mutation.random
+    crossover.random = mutation.random = rnd
     try:
         yield
     finally:
-        random.setstate(state)
+        crossover.random, mutation.random = saved
 
 
 def _evaluate_parallel(problem: SizingProblem, X: np.ndarray, executor: Executor | None):
@@ -174,9 +176,9 @@ def _ga(problem, rng_seed, pop_size, generations, stall, executor, progress, sta
     elite = max(1, math.ceil(0.05 * pop_size))
     n_cross = round(0.8 * (pop_size - elite))
     history = []
-    with _seeded_global_random(rng_seed):
-        X = start_pop if start_pop is not None else lo + (hi - lo) * np.array(
-            [[random.random() for _ in range(3)] for _ in range(pop_size)])
+    rnd, rng = random.Random(rng_seed), np.random.default_rng(rng_seed)  # this run's own generators
+    with _deap_random(rnd):
+        X = start_pop if start_pop is not None else lo + (hi - lo) * rng.random((pop_size, 3))
         F, G = _evaluate_parallel(problem, X, executor)
         for gen in range(1, generations + 1):
             V = problem.violation(G)
@@ -192,7 +194,7 @@ def _ga(problem, rng_seed, pop_size, generations, stall, executor, progress, sta
                 break
 
             def pick():  # binary tournament on rank
-                i, j = random.randrange(pop_size), random.randrange(pop_size)
+                i, j = rnd.randrange(pop_size), rnd.randrange(pop_size)
                 return X[i] if rank[i] < rank[j] else X[j]
 
             children = [X[k].copy() for k in order[:elite]]
