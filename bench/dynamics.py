@@ -47,7 +47,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["RPRS_CACHE_DIR"] = tmp  # a cold cache, so the first compile is measured
         rows = []
-        for form in ("newton-euler", "lagrange"):
+        for form in ("leg-space", "newton-euler", "lagrange"):
             t = time.perf_counter()
             cold = Model(geom, form, compiled=True)
             t_cold = time.perf_counter() - t
@@ -61,8 +61,8 @@ def main():
             rows.append((form, c, v, t_cold, t_warm, vm.symbolic["forward_dynamics"].n_instructions()))
     base = rows[0][2]
     print(f"forward dynamics, paper-W3, {args.calls} evaluations per timing; ratios against the "
-          "Newton-Euler VM time of this run")
-    print(f"{'formulation':14s} {'compiled':>12s} {'VM':>12s} {'speed-up':>9s} {'vs NE VM':>9s} "
+          "leg-space VM time of this run")
+    print(f"{'formulation':14s} {'compiled':>12s} {'VM':>12s} {'speed-up':>9s} {'vs LS VM':>9s} "
           f"{'SX instr':>9s} {'compile cold':>13s} {'from cache':>11s}")
     for form, c, v, cold, warm, n in rows:
         print(f"{form:14s} {c * 1e6:9.2f} us {v * 1e6:9.2f} us {v / c:8.1f}x {base / c:8.1f}x {n:9d} "

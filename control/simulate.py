@@ -21,11 +21,12 @@ from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
+from scipy.signal import lfilter
 
 from dynamics import codegen
 from dynamics import kinematics as kin
 from dynamics.model import symbolic_functions
-from dynamics.params import DESIGNS, TABLE2, Friction, Geometry, Inertia
+from dynamics.params import DESIGNS, TABLE2, Friction, Geometry, Inertia, ReachLimits
 
 CONTROLLERS = ("ctc", "pcwo", "pc")
 TS = 1e-3  # s, control period
@@ -76,10 +77,8 @@ class Disturbances:
         rng = np.random.default_rng(seed)
         n_mu, n_dmu, n_proc, n_ou = (rng.standard_normal((6, n)) for _ in range(4))
         a = math.exp(-Ts / self.correlation_time)
-        ou = np.zeros((6, n))
         step = np.asarray(self.sigma_external)[:, None] * math.sqrt(1 - a * a) * n_ou
-        for k in range(1, n):  # x_{k+1} = a x_k + sigma sqrt(1 - a^2) n_k, x_0 = 0
-            ou[:, k] = a * ou[:, k - 1] + step[:, k - 1]
+        ou = lfilter([0.0, 1.0], [1.0, -a], step, axis=1)  # x_{k+1} = a x_k + sigma sqrt(1-a^2) n_k, x_0 = 0
         z = np.zeros((6, n))
         mu = np.asarray(self.sigma_mu)[:, None] * n_mu if self.measurement else z
         dmu = np.asarray(self.sigma_dmu)[:, None] * n_dmu if self.measurement else z
@@ -237,9 +236,13 @@ class SimulationResult:
         """Largest |rho| per joint over the run: N m for the rotary joints, N for the prismatic."""
         return np.nanmax(np.abs(self.rho), axis=0)
 
-    def design_margins(self) -> dict[str, float]:
+    def design_margins(self, limits: ReachLimits = ReachLimits()) -> dict[str, float]:
         """Worst margin to each design limit of SPEC section 1 over the run (reported, not enforced)."""
-        return {k: float(np.min(v)) for k, v in kin.worst_margin(kin.margins(self.mu, self.geometry)).items()}
+        sol = kin.ik(self.mu, self.geometry)
+        m = {"elevation_min": sol.phi - limits.phi_min, "elevation_max": limits.phi_max - sol.phi,
+             "clearance": sol.rho - limits.rho_min, "stroke_min": sol.d, "stroke_max": self.geometry.d_max - sol.d,
+             "singularity": np.where(np.isfinite(self.s), self.s, -np.inf) - limits.s_min}
+        return {k: float(np.min(v)) for k, v in kin.worst_margin(m).items()}
 
     def summary(self) -> dict:
         return {
@@ -366,9 +369,10 @@ def simulate(
     seconds = time.perf_counter() - start
     mu, dmu = X[:, :6], X[:, 6:]
     with np.errstate(all="ignore"):
+        # J once: for the joint efforts and, with J at home, for s = det J / det J(mu_home).
         J = kin.jacobian(mu, geom)
         rho = np.linalg.solve(np.swapaxes(J, -1, -2), TAU[..., None])[..., 0] if len(mu) else TAU
-        s = kin.singularity_measure(mu, geom)
+        s = np.linalg.det(J) / np.linalg.det(kin.jacobian(kin.home(mu[:, 2]), geom))
     return SimulationResult(t, mu_r, mu, dmu, TAU, ETA, rho, s, controller, getattr(path, "name", "path"),
                             geom, stop, seconds,
                             {"estimate_scale": estimate_scale, "payload": payload, "seed": seed,

@@ -166,39 +166,17 @@ def jacobian(mu, geom: Geometry, lean=(1, 1, 1)) -> np.ndarray:
     ``lean`` picks the branch d_i = rho_i + lean_i * w_i; +1 (inward) is the IK of eq. 5.
     At rho_i = 0 or |h_i| = l the entries are infinite; callers guard with the reach limits.
     """
-    return jacobian_batch(mu, geom.attachments, geom.l, geom.delta, lean)
-
-
-def jacobian_batch(mu, attachments, l, delta=0.0, lean=(1, 1, 1)) -> np.ndarray:
-    """J for arrays of designs: attachments (..., 3 legs, 3) and l (...) broadcast with mu (..., 6)."""
     mu = _as_poses(mu)
-    R, dR = _rotation_and_derivatives(mu[..., 3:])
-    cp = np.asarray(attachments, dtype=float)
-    l = np.asarray(l, dtype=float)[..., None]
-    C = cp @ np.swapaxes(R, -1, -2) + mu[..., None, :3]  # (..., 3 legs, 3)
-    cx, cy, h = C[..., 0], C[..., 1], C[..., 2] - delta
-    rho2 = cx * cx + cy * cy
-    rho = np.sqrt(rho2)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        w = np.sqrt(np.maximum(l**2 - h * h, 0.0))
-        zero = np.zeros_like(cx)
-        dtheta_dC = np.stack([-cy / rho2, cx / rho2, zero], axis=-1)  # (..., 3 legs, 3)
-        lean = np.asarray(lean, dtype=float)
-        dd_dC = np.stack([cx / rho, cy / rho, -lean * h / w], axis=-1)
-    # dC_i/dmu = [I | dR/da c_i | dR/db c_i | dR/dg c_i]; row g of a leg times it is
-    # [g | (g dR/da) . c_i | ...], formed without the (..., 3, 3, 6) intermediate.
-    def rows(grad):
-        ang = [((grad @ dr) * cp).sum(axis=-1) for dr in dR]  # each (..., 3 legs)
-        return np.concatenate([grad, np.stack(ang, axis=-1)], axis=-1)  # (..., 3 legs, 6)
-
-    return np.concatenate([rows(dtheta_dC), rows(dd_dC)], axis=-2)
+    J = jacobian_designs(mu.reshape(-1, 6), [geom.r], [geom.l], geom.delta, geom.psi, lean)[0]
+    return J.reshape(mu.shape[:-1] + (6, 6))
 
 
-def jacobian_designs(mu, r, l, delta=0.0, psi=(0.0, 2 * math.pi / 3, 4 * math.pi / 3)) -> np.ndarray:
+def jacobian_designs(mu, r, l, delta=0.0, psi=(0.0, 2 * math.pi / 3, 4 * math.pi / 3), lean=(1, 1, 1)):
     """J of many designs at many poses: r, l of shape (pop,), mu (npts, 6) -> (pop, npts, 6, 6).
 
+    Each row is the gradient g of theta_i or d_i in C_i times dC_i/dmu = [I | dR/da c_i | ...].
     The attachments are r u_i, so dR/dangle c_i = r (dR/dangle u_i): the pose-only parts are
-    formed once for all designs. Same values as jacobian_batch, far less work for a GA.
+    formed once for all designs, and no (..., 3, 3, 6) intermediate is needed.
     """
     mu = _as_poses(mu)
     r = np.asarray(r, dtype=float)[:, None, None]
@@ -214,7 +192,7 @@ def jacobian_designs(mu, r, l, delta=0.0, psi=(0.0, 2 * math.pi / 3, 4 * math.pi
     rho = np.sqrt(rho2)
     with np.errstate(divide="ignore", invalid="ignore"):
         w = np.sqrt(np.maximum(l * l - h * h, 0.0))
-        grads = ((-cy / rho2, cx / rho2, 0.0), (cx / rho, cy / rho, -h / w))
+        grads = ((-cy / rho2, cx / rho2, 0.0), (cx / rho, cy / rho, -np.asarray(lean, dtype=float) * h / w))
     J = np.empty(cx.shape[:2] + (6, 6))
     for block, (gx, gy, gz) in enumerate(grads):
         rows = slice(3 * block, 3 * block + 3)

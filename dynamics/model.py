@@ -1,6 +1,6 @@
 """Task-space dynamics of the 3-RPRS (SPEC sections 2-3), built once in CasADi.
 
-Two independent formulations share only the kinematics:
+Three formulations, each its own path through the code:
 
 - ``"lagrange"``: T and V summed over the ten bodies; M = d^2T/dmu_dot^2,
   C mu_dot = d(M mu_dot)/dmu mu_dot - dT/dmu, g = dV/dmu.
@@ -8,6 +8,8 @@ Two independent formulations share only the kinematics:
   "particle" x(mu) of mass m, so M = sum m J_x^T J_x and the bias is
   sum m J_x^T (J_x_dot mu_dot), plus the platform's rotation,
   J_w^T (I (J_w_dot mu_dot) + w x I w).
+- ``"leg-space"`` (the default, the fastest): the same projection taken through the
+  spherical joints, each leg a 3-DOF system in its joint point C_i (see ``_leg_space``).
 
 Inputs of the generated functions are
 
@@ -32,8 +34,8 @@ from . import codegen
 from .kinematics import ik_expr, joint_points, rotation_entries
 from .params import G, INERTIA_FIELDS, Friction, Geometry, Inertia
 
-FORMULATIONS = ("lagrange", "newton-euler")
-DEFAULT_FORMULATION = "newton-euler"
+FORMULATIONS = ("lagrange", "newton-euler", "leg-space")
+DEFAULT_FORMULATION = "leg-space"
 
 
 def p_len() -> int:
@@ -127,6 +129,57 @@ def _newton_euler(b: _Bodies, mu, dmu):
     return M, g, bias
 
 
+def _leg_space(geom: Geometry, mu, dmu, p):
+    """Projected through the spherical joints: each leg is a 3-DOF system in its joint point C_i.
+
+    A leg's three bodies depend on mu only through C_i, so its inertia M_i(C) (3 x 3), bias
+    b_i(C, C_dot) and weight come from derivatives in 3 coordinates, not 6. With
+    C_i = P + R c_i and G_i = dC_i/dmu: M = sum G_i^T M_i G_i + platform, and the bias is
+    sum G_i^T (M_i G_dot_i mu_dot + b_i) + the platform's.
+    """
+    P = dict(zip(INERTIA_FIELDS, ca.vertsplit(p)))
+    c, cd = ca.SX.sym("C", 3), ca.SX.sym("C_dot", 3)
+    I_theta = P["m_a"] * geom.slider_radius**2 + P["I_a"] + P["I_b"]
+    M = ca.SX.zeros(6, 6)
+    bias = ca.SX.zeros(6)
+    g = ca.SX.zeros(6)
+    R = ca.SX(3, 3)
+    for i, row in enumerate(rotation_entries(mu[3], mu[4], mu[5])):
+        for j, e in enumerate(row):
+            R[i, j] = e
+    for cp in geom.attachments:
+        Ci = mu[:3] + R @ ca.DM(cp)
+        Gi = ca.jacobian(Ci, mu)
+        Gdot_dmu = ca.jtimes(Gi @ dmu, mu, dmu)
+        # The leg in its own coordinates C (eqs. 4-7 in terms of C).
+        rho = ca.sqrt(c[0] ** 2 + c[1] ** 2)
+        theta = ca.atan2(c[1], c[0])
+        h = c[2] - geom.delta
+        d = ca.sqrt(geom.l**2 - h * h) + rho
+        B = ca.vertcat(d * c[0] / rho, d * c[1] / rho, 0)
+        D = B + ca.vertcat(0, 0, geom.delta)
+        parts = [(I_theta, theta), (P["m_b"], B), (P["m_l"], (D + c) / 2), (P["I_l"], (c - D) / geom.l)]
+        Mleg, bleg = ca.SX.zeros(3, 3), ca.SX.zeros(3)
+        for m, x in parts:
+            Jx = ca.jacobian(x, c)
+            Mleg += m * (Jx.T @ Jx)
+            bleg += m * (Jx.T @ ca.jtimes(Jx @ cd, c, cd))
+        leg = ca.Function("leg", [c, cd, p], [Mleg, bleg])
+        Mi, bi = leg(Ci, Gi @ dmu, p)
+        M += Gi.T @ Mi @ Gi
+        bias += Gi.T @ (Mi @ Gdot_dmu + bi)
+        g += Gi.T @ ca.vertcat(0, 0, P["m_l"] * G / 2)  # the link's midpoint rises at half C_z's rate
+    m_p = P["m_p"] + P["payload"]
+    M[:3, :3] += m_p * ca.SX.eye(3)
+    g[2] += m_p * G
+    w = _omega_body(R, mu, dmu)
+    Jw = ca.jacobian(w, dmu)
+    I = ca.diag(ca.vertcat(P["I_px"], P["I_py"], P["I_pz"]))
+    M += Jw.T @ I @ Jw
+    bias += Jw.T @ (I @ ca.jtimes(Jw @ dmu, mu, dmu) + ca.cross(w, I @ w))
+    return M, g, bias
+
+
 @functools.lru_cache(maxsize=None)
 def symbolic_functions(geom: Geometry, formulation: str = DEFAULT_FORMULATION) -> dict[str, ca.Function]:
     """Build, once per geometry and formulation, the named SX Functions of the model."""
@@ -138,6 +191,9 @@ def symbolic_functions(geom: Geometry, formulation: str = DEFAULT_FORMULATION) -
     q, J = b.q, ca.jacobian(b.q, mu)
     if formulation == "lagrange":
         T, V, M, g, Cdmu = _lagrange(b, mu, dmu)
+    elif formulation == "leg-space":
+        M, g, Cdmu = _leg_space(geom, mu, dmu, p)
+        T, V = _lagrange(b, mu, dmu)[:2]
     else:
         M, g, Cdmu = _newton_euler(b, mu, dmu)
         T, V = _lagrange(b, mu, dmu)[:2]  # energies are not part of the NE path's dynamics
@@ -180,7 +236,8 @@ class Model:
     Parameters
     ----------
     geom : Geometry
-    formulation : "newton-euler" (default, the faster) or "lagrange" (the test oracle)
+    formulation : "leg-space" (default, the fastest), "newton-euler" or "lagrange" (the SPEC's
+        definition); the other two are test oracles
     compiled : generate C, compile it (cached) and load it; False uses CasADi's VM
 
     Attributes

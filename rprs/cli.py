@@ -348,8 +348,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--velocity", nargs=6, type=_finite, default=[0.0] * 6,
                    metavar=("VX", "VY", "VZ", "WA", "WB", "WC"), help="m/s and deg/s (default zero)")
     p.add_argument("--payload", type=_finite, default=0.0, help="point mass at P, kg (default 0)")
-    p.add_argument("--formulation", choices=["newton-euler", "lagrange"], default="newton-euler",
-                   help="which of the two independent formulations to evaluate")
+    p.add_argument("--formulation", choices=["leg-space", "newton-euler", "lagrange"], default="leg-space",
+                   help="which formulation to evaluate (all three agree to 1e-9)")
     p.add_argument("--compiled", action="store_true",
                    help="use the compiled C library (compiled once and cached) instead of CasADi's VM")
     _add_design(p)

@@ -11,14 +11,14 @@ W3 = DESIGNS["paper-W3"]
 
 @pytest.fixture(scope="session")
 def compiled():
-    """The default (Newton-Euler) model of paper-W3, compiled to C once per session."""
+    """The default (leg-space) model of paper-W3, compiled to C once per session."""
     return model(W3, compiled=True)
 
 
 @pytest.fixture(scope="session")
 def vm_models():
-    """Both formulations on CasADi's virtual machine: cheap to build, exact same graphs."""
-    return {f: model(W3, f, compiled=False) for f in ("newton-euler", "lagrange")}
+    """Every formulation on CasADi's virtual machine: cheap to build, exact same graphs."""
+    return {f: model(W3, f, compiled=False) for f in ("leg-space", "newton-euler", "lagrange")}
 
 
 @pytest.fixture(scope="session")

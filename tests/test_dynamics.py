@@ -16,7 +16,7 @@ def ev(f, *args):
     return np.array(f(*args)).squeeze()
 
 
-@pytest.mark.parametrize("formulation", ["newton-euler", "lagrange"])
+@pytest.mark.parametrize("formulation", ["leg-space", "newton-euler", "lagrange"])
 def test_spec_check_values(vm_models, p, formulation):
     m = vm_models[formulation]
     for mu, trace, m33, m66 in ((MU1, 1312.811811, 3.622316, 0.204961), (MU2, 1705.843338, 3.295381, 0.241225)):
@@ -28,13 +28,14 @@ def test_spec_check_values(vm_models, p, formulation):
     assert np.allclose(ev(m.coriolis_dmu, MU1, DMU, p), expected, rtol=1e-6, atol=1e-9)
 
 
-def test_the_two_formulations_agree(vm_models, p):
-    ne, la = vm_models["newton-euler"], vm_models["lagrange"]
+@pytest.mark.parametrize("formulation", ["leg-space", "newton-euler"])
+def test_the_formulations_agree_with_the_lagrangian(vm_models, p, formulation):
+    fast, la = vm_models[formulation], vm_models["lagrange"]
     rng = np.random.default_rng(11)
     for mu in random_reachable_poses(W3, 25, seed=2, tilt=0.5):
         dmu = rng.normal(0, 0.3, 6)
         for name, args in (("mass_matrix", (mu, p)), ("gravity", (mu, p)), ("coriolis_dmu", (mu, dmu, p))):
-            a, b = ev(getattr(ne, name), *args), ev(getattr(la, name), *args)
+            a, b = ev(getattr(fast, name), *args), ev(getattr(la, name), *args)
             assert np.linalg.norm(a - b) <= 1e-9 * max(np.linalg.norm(b), 1e-12), name
 
 
@@ -44,7 +45,7 @@ mus = st.integers(0, 10_000).map(lambda s: random_reachable_poses(W3, 1, seed=s,
 @settings(max_examples=30, deadline=None)
 @given(mus, st.lists(st.floats(-1, 1), min_size=6, max_size=6).map(np.array))
 def test_mass_matrix_spd_and_mdot_minus_2c_skew(vm_models, p, mu, dmu):
-    m = vm_models["newton-euler"]
+    m = vm_models["leg-space"]
     M = ev(m.mass_matrix, mu, p)
     assert np.allclose(M, M.T, rtol=0, atol=1e-12 * np.abs(M).max())
     assert np.linalg.eigvalsh(M).min() > 0
@@ -110,7 +111,7 @@ def test_payload_adds_exactly_its_weight(vm_models):
 
 
 def test_compiled_equals_virtual_machine(compiled, vm_models, p):
-    vm = vm_models["newton-euler"]
+    vm = vm_models["leg-space"]
     assert compiled.compiled
     fr = Friction().vector()
     rng = np.random.default_rng(5)

@@ -32,3 +32,15 @@ def test_table4_and_figures_quick_write_their_files(tmp_path):
     paths = figures.main(tmp_path, "quick")
     assert {p.name for p in paths} == {"fig5_circle.png", "fig6_polygon.png", "fig7_error_norms.png"}
     assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_sensitivity_quick_writes_every_file(tmp_path):
+    from studies import sensitivity
+
+    paths = sensitivity.main(tmp_path, "quick", workers=2)
+    assert {p.name for p in paths} == {"sensitivity.csv", "sensitivity.md", "fig8_kappa_rms_mm.png",
+                                       "fig9_phi_rms_deg.png", "fig10_position_error.png",
+                                       "fig11_orientation_error.png"}
+    df = pd.read_csv(tmp_path / "sensitivity.csv")
+    assert set(df.controller) == {"ctc", "pcwo", "pc"} and (df.sweep == "monte_carlo").sum() == 9
+    assert "Monte Carlo" in (tmp_path / "sensitivity.md").read_text()

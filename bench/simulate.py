@@ -1,0 +1,68 @@
+"""Benchmark of the closed-loop simulation.
+
+    python -m bench.simulate [--baseline-steps 2000] [--runs 4]
+
+Prints the seconds per 100 s of simulated time (one compiled mapaccum call per chunk
+of 1000 steps), the runs per second on all cores, and the ratio against a naive
+baseline measured in the same run: a Python loop calling the compiled per-step
+function, over a short horizon, scaled to 100 000 steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+import warnings
+
+import numpy as np
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--baseline-steps", type=int, default=2000, help="steps of the Python-loop baseline")
+    ap.add_argument("--runs", type=int, default=4, help="100 s runs for the all-cores figure")
+    args = ap.parse_args()
+    warnings.filterwarnings("ignore", message="platform inertia")
+    from control.batch import RunSpec, run_batch
+    from control.paths import Circle
+    from control.simulate import Disturbances, Gains, closed_loop, simulate
+    from dynamics import codegen
+    from dynamics.params import DESIGNS, TABLE2, Friction
+
+    geom = DESIGNS["paper-W3"]
+    loop = closed_loop(geom)
+    simulate(Circle(), "pc", duration=1.0)  # warm: load the library
+    timings = {}
+    for mode, dist in (("deterministic", Disturbances.off()), ("disturbed", Disturbances())):
+        best = np.inf
+        for _ in range(3):
+            r = simulate(Circle(), "pc", disturbances=dist)
+            best = min(best, r.seconds)
+        timings[mode] = best
+    # Naive baseline: the per-step function, compiled, called once a step from Python.
+    step = codegen.compile_library([loop.step], "rprs_closed_loop_step")[0]
+    t = np.arange(args.baseline_steps) * 1e-3
+    mu_r, dmu_r, ddmu_r = Circle()(t)
+    x, E, Z = np.r_[mu_r[0], np.zeros(6)], np.zeros(6), np.zeros(6)
+    p, ph, fr, g = TABLE2.vector(), TABLE2.scaled(0.9).vector(), Friction().vector(), Gains().vector("pc")
+    start = time.perf_counter()
+    for k in range(args.baseline_steps):
+        x, E, Z, _, _ = step(x, E, Z, np.r_[mu_r[k], dmu_r[k], ddmu_r[k]], np.zeros(12), np.zeros(6), p, ph, fr, g)
+    naive = (time.perf_counter() - start) * 100_000 / args.baseline_steps
+    workers = os.cpu_count() or 1
+    start = time.perf_counter()
+    run_batch([RunSpec("pc", seed=s) for s in range(args.runs)], workers=workers, progress=False)
+    per_run_all = (time.perf_counter() - start) / args.runs
+    print("closed loop, PC on the circle, paper-W3, 100 000 steps of 1 ms (100 s simulated)")
+    for mode, sec in timings.items():
+        print(f"  {mode:14s} {sec:6.2f} s per 100 s simulated ({sec / 1e5 * 1e6:5.1f} us a step), "
+              f"{naive / sec:5.1f}x faster than the Python-loop baseline")
+    print(f"  baseline       {naive:6.2f} s per 100 s (Python loop over the compiled step, "
+          f"{args.baseline_steps} steps, scaled)")
+    print(f"  all cores      {1 / per_run_all:6.2f} runs of 100 s a second on {workers} processes "
+          f"({args.runs} runs)")
+
+
+if __name__ == "__main__":
+    main()

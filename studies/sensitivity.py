@@ -1,0 +1,153 @@
+"""Regenerate Figs 8-11: sensitivity and robustness of PC, PCWO and CTC on the circle.
+
+    python -m studies.sensitivity [--out results] [--quick] [--workers N]
+
+One thing varies at a time: the estimate scale (0.8-1.2, the paper's -20 % to +20 %),
+the payload (0-2.5 kg, true plant only), omega (0.1-2 rad/s), and the gains K, Lam and
+Gamma (x0.5, x1, x2). A Monte Carlo over 20 seeds at the nominal point gives the spread.
+Writes sensitivity.csv, sensitivity.md, then fig8-fig11 PNGs. Each finished run is saved
+at once, so an interrupt keeps them all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from control.batch import RunSpec, run_batch
+from control.paths import Circle
+from control.simulate import CONTROLLERS, Gains
+
+from ._io import markdown_table, save_figure, write_text
+
+FULL = {
+    "estimate_scale": [0.8, 0.9, 1.0, 1.1, 1.2],
+    "payload_kg": [0.0, 0.5, 1.0, 1.5, 2.0, 2.5],
+    "omega_rad_s": [0.1, 0.25, 0.5, 1.0, 1.5, 2.0],
+    "gain_factor": [0.5, 1.0, 2.0],
+}
+QUICK = {"estimate_scale": [0.8, 1.2], "payload_kg": [0.0, 2.5], "omega_rad_s": [0.1, 2.0], "gain_factor": [0.5, 2.0]}
+GAINS_OF = {"ctc": (), "pcwo": ("K", "Lam"), "pc": ("K", "Lam", "Gamma")}  # gains each controller has
+
+
+def specs(values, duration, seeds):
+    out = []
+    base = Gains()
+    for c in CONTROLLERS:
+        for v in values["estimate_scale"]:
+            out.append(RunSpec(c, estimate_scale=v, duration=duration, labels=(("sweep", "estimate_scale"), ("value", v))))
+        for v in values["payload_kg"]:
+            out.append(RunSpec(c, payload=v, duration=duration, labels=(("sweep", "payload_kg"), ("value", v))))
+        for v in values["omega_rad_s"]:
+            out.append(RunSpec(c, path=Circle(omega=v), duration=duration,
+                               labels=(("sweep", "omega_rad_s"), ("value", v))))
+        for gain in GAINS_OF[c]:
+            for v in values["gain_factor"]:
+                g = replace(base, **{gain: getattr(base, gain) * v})
+                out.append(RunSpec(c, gains=g, duration=duration, labels=(("sweep", f"gain_{gain}"), ("value", v))))
+        for s in seeds:
+            out.append(RunSpec(c, seed=s, duration=duration, labels=(("sweep", "monte_carlo"), ("value", s))))
+    return out
+
+
+def main(out_dir="results", budget="full", workers=None) -> list[Path]:
+    out = Path(out_dir)
+    quick = budget == "quick"
+    values = QUICK if quick else FULL
+    all_specs = specs(values, 10.0 if quick else None, range(3) if quick else range(20))
+    rows: dict[int, dict] = {}
+    runs_csv = out / "sensitivity.csv"
+
+    def save(i, outcome):  # every finished run is on disk at once
+        rows[i] = outcome.row()
+        write_text(runs_csv, pd.DataFrame([rows[k] for k in sorted(rows)]).to_csv(index=False))
+
+    print(f"sensitivity: {len(all_specs)} runs", file=sys.stderr)
+    outcomes = run_batch(all_specs, workers=workers, on_result=save)
+    df = pd.DataFrame([o.row() for o in outcomes])
+    paths = [write_text(runs_csv, df.to_csv(index=False))]
+    paths.append(write_text(out / "sensitivity.md", _markdown(df, quick)))
+    paths += _figures(df, outcomes, out)
+    for p in paths:
+        print(f"wrote {p}")
+    return paths
+
+
+def _markdown(df, quick) -> str:
+    md = ["# Sensitivity and robustness on the circle (Figs 8-11)", "",
+          "paper-W3, disturbances on (seed 0 unless Monte Carlo), friction on, estimate 0.9 unless swept"
+          + (" (quick: first 10 s only)." if quick else "."), "",
+          "The paper (Sect. 4.3): 'error variations are very minimal for the parameter variations, "
+          "except at higher speeds of operations'. Its figures give no numbers to set beside ours.", ""]
+    for sweep, sub in df[df.sweep != "monte_carlo"].groupby("sweep", sort=False):
+        table = sub.pivot_table(index="value", columns="controller", values=["kappa_rms_mm", "phi_rms_deg"])
+        table.columns = [f"{a} {b}" for a, b in table.columns]
+        md += [f"## {sweep}", "", markdown_table(table.reset_index()), ""]
+    mc = df[df.sweep == "monte_carlo"].groupby("controller").agg(
+        runs=("seed", "count"), kappa_mean_mm=("kappa_rms_mm", "mean"), kappa_std_mm=("kappa_rms_mm", "std"),
+        phi_mean_deg=("phi_rms_deg", "mean"), phi_std_deg=("phi_rms_deg", "std")).reset_index()
+    md += ["## Monte Carlo over seeds at the nominal point", "", markdown_table(mc), ""]
+    incomplete = df[~df.completed]
+    if len(incomplete):
+        md += ["## Runs stopped by the guard", ""] + [f"- {r.controller} {r.sweep} = {r.value}: {r.stop}"
+                                                      for r in incomplete.itertuples()] + [""]
+    return "\n".join(md)
+
+
+def _figures(df, outcomes, out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = {"ctc": "tab:red", "pcwo": "tab:orange", "pc": "tab:blue"}
+    sweeps = [s for s in df.sweep.unique() if s != "monte_carlo"]
+    paths = []
+    for fig_no, metric, label in ((8, "kappa_rms_mm", "kappa_rms (mm)"), (9, "phi_rms_deg", "phi_rms (deg)")):
+        n = len(sweeps)
+        fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.4), constrained_layout=True)
+        for ax, sweep in zip(np.atleast_1d(axes), sweeps):
+            sub = df[df.sweep == sweep]
+            for c, g in sub.groupby("controller"):
+                ax.plot(g.value, g[metric], "o-", color=colors[c], label=c.upper())
+            ax.set_xlabel(sweep)
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+        np.atleast_1d(axes)[0].legend()
+        fig.suptitle(f"Fig. {fig_no}: {label} against each swept parameter (circle, paper-W3)")
+        paths.append(save_figure(fig, out / f"fig{fig_no}_{metric}.png"))
+    # Figs 10-11: error norms against time for the extremes of each physical sweep.
+    picks = [(o, dict(o.spec.labels)) for o in outcomes if o.spec.controller == "pc"]
+    cases = [(o, lab) for o, lab in picks if lab["sweep"] in ("estimate_scale", "payload_kg", "omega_rad_s")]
+    for fig_no, attr, label, scale in ((10, "position_error", "|p_r - p| (mm)", 1e3),
+                                       (11, "orientation_error", "|o_r - o| (deg)", 180 / np.pi)):
+        fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), constrained_layout=True)
+        for ax, sweep in zip(axes, ("estimate_scale", "payload_kg", "omega_rad_s")):
+            mine = [(o, lab) for o, lab in cases if lab["sweep"] == sweep]
+            for o, lab in (mine[0], mine[-1]) if mine else ():
+                ax.semilogy(o.t, scale * getattr(o, attr) + 1e-9, lw=0.8, label=f"{sweep} = {lab['value']}")
+            ax.set_xlabel("t (s)")
+            ax.set_ylabel(label)
+            ax.set_title(f"PC, {sweep}")
+            ax.grid(alpha=0.3, which="both")
+            ax.legend(fontsize=8)
+        fig.suptitle(f"Fig. {fig_no}: {label} against time, PC at the ends of each sweep")
+        paths.append(save_figure(fig, out / f"fig{fig_no}_{attr}.png"))
+    return paths
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="results", help="output folder (default results/)")
+    ap.add_argument("--quick", action="store_true", help="a reduced sweep of 10 s runs, under a minute")
+    ap.add_argument("--workers", type=int, help="processes (default: all cores)")
+    a = ap.parse_args()
+    try:
+        main(a.out, "quick" if a.quick else "full", a.workers)
+    except KeyboardInterrupt:
+        sys.exit("\nsensitivity: interrupted; the finished runs are in sensitivity.csv")
