@@ -23,7 +23,9 @@ def test_any_executor_is_accepted_and_results_keep_their_order():
     with ThreadPoolExecutor(2) as ex:
         out = run_batch(specs, executor=ex, progress=False)
     assert [o.spec.seed for o in out] == [3, 4, 5]
-    assert out[0].summary == run_one(specs[0]).summary
+    again = run_one(specs[0]).summary
+    assert {k: v for k, v in out[0].summary.items() if k != "seconds"} == {
+        k: v for k, v in again.items() if k != "seconds"}  # the same numbers; only the clock differs
 
 
 def test_payload_hurts_ctc_monotonically_and_pc_less():
