@@ -33,13 +33,15 @@ def main():
     geom = DESIGNS["paper-W3"]
     loop = closed_loop(geom)
     simulate(Circle(), "pc", duration=1.0)  # warm: load the library
-    timings = {}
+    timings, walls = {}, {}
     for mode, dist in (("deterministic", Disturbances.off()), ("disturbed", Disturbances())):
-        best = np.inf
+        best, wall = np.inf, np.inf
         for _ in range(3):
+            t0 = time.perf_counter()
             r = simulate(Circle(), "pc", disturbances=dist)
+            wall = min(wall, time.perf_counter() - t0)
             best = min(best, r.seconds)
-        timings[mode] = best
+        timings[mode], walls[mode] = best, wall
     # Naive baseline: the per-step function, compiled, called once a step from Python.
     step = codegen.compile_library([loop.step], "rprs_closed_loop_step")[0]
     t = np.arange(args.baseline_steps) * 1e-3
@@ -57,7 +59,8 @@ def main():
     print("closed loop, PC on the circle, paper-W3, 100 000 steps of 1 ms (100 s simulated)")
     for mode, sec in timings.items():
         print(f"  {mode:14s} {sec:6.2f} s per 100 s simulated ({sec / 1e5 * 1e6:5.1f} us a step), "
-              f"{naive / sec:5.1f}x faster than the Python-loop baseline")
+              f"{naive / sec:5.1f}x faster than the Python-loop baseline; the whole simulate() call, with "
+              f"references, noise and the joint-effort and s post-processing, {walls[mode]:.2f} s")
     print(f"  baseline       {naive:6.2f} s per 100 s (Python loop over the compiled step, "
           f"{args.baseline_steps} steps, scaled)")
     print(f"  all cores      {1 / per_run_all:6.2f} runs of 100 s a second on {workers} processes "

@@ -122,7 +122,13 @@ class ClosedLoop:
         x_next = x + Ts / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         step = ca.Function("closed_loop_step", [x, E, Z, ref, noise, dist, p, ph, fr, k],
                            [x_next, E + Ts * e, Z + Ts * xi, tau_c, eta])
-        run = step.mapaccum("closed_loop", chunk, [0, 1, 2], [0, 1, 2])
+        steps = step.mapaccum("closed_loop_steps", chunk, [0, 1, 2], [0, 1, 2])
+        # The constants enter once a chunk, not once a step.
+        REF, NOISE, DIST = ca.MX.sym("REF", 18, chunk), ca.MX.sym("NOISE", 12, chunk), ca.MX.sym("DIST", 6, chunk)
+        outs = steps(x, E, Z, REF, NOISE, DIST, *(ca.repmat(c, 1, chunk) for c in (p, ph, fr, k)))
+        run = ca.Function("closed_loop", [x, E, Z, REF, NOISE, DIST, p, ph, fr, k], outs,
+                          ["x", "E", "Z", "ref", "noise", "dist", "p", "p_hat", "fr", "gains"],
+                          ["x_next", "E_next", "Z_next", "tau_c", "eta_hat"])
         self.step = step
         if compiled:
             self.run = codegen.compile_library([run], f"rprs_closed_loop_{chunk}")[0]
@@ -343,20 +349,35 @@ def simulate(
     x = np.r_[mu_r[0], np.zeros(6)]  # start at rest at mu_r(0)
     E, Z = np.zeros(6), np.zeros(6)
     X, TAU, ETA = np.empty((n, 12)), np.empty((n, 6)), np.empty((n, 6))
+    # CasADi is column-major, so a C-ordered (steps, k) array is the k x steps input it wants:
+    # the compiled chunk reads and writes these numpy buffers directly, with no conversion.
+    n_pad = -(-n // chunk) * chunk
+
+    def padded(a):
+        return np.ascontiguousarray(np.pad(a, ((0, n_pad - n), (0, 0)), mode="edge"))
+
+    ref, noise, dist = padded(ref), padded(noise), padded(dist)
+    consts = [np.ascontiguousarray(v, dtype=float) for v in (p, p_hat, fr, gvec)]
+    outs = [np.empty((chunk, 12)), np.empty((chunk, 6)), np.empty((chunk, 6)), np.empty((chunk, 6)),
+            np.empty((chunk, 6))]
+    buf, trigger = loop.run.buffer()
+    for k, v in enumerate(consts):
+        buf.set_arg(6 + k, memoryview(v))
+    for k, v in enumerate(outs):
+        buf.set_res(k, memoryview(v))
     stop, done = None, 0
     start = time.perf_counter()
     while done < n:
         m = min(chunk, n - done)
         sl = slice(done, done + m)
-
-        def pad(a):
-            return np.pad(a[sl], ((0, chunk - m), (0, 0)), mode="edge").T
-
-        xs, Es, Zs, taus, etas = loop.run(x, E, Z, pad(ref), pad(noise), pad(dist), p, p_hat, fr, gvec)
-        xs, taus, etas = np.array(xs)[:, :m], np.array(taus)[:, :m], np.array(etas)[:, :m]
+        state = [np.ascontiguousarray(v) for v in (x, E, Z)]
+        for k, v in enumerate(state + [ref[done:done + chunk], noise[done:done + chunk], dist[done:done + chunk]]):
+            buf.set_arg(k, memoryview(v))
+        trigger()
+        xs, Es, Zs, taus, etas = outs
         X[done] = x
-        X[done + 1:done + m] = xs[:, :m - 1].T
-        TAU[sl], ETA[sl] = taus.T, etas.T
+        X[done + 1:done + m] = xs[:m - 1]
+        TAU[sl], ETA[sl] = taus[:m], etas[:m]
         hit = guard(X[sl, :6], geom)
         if hit is not None:
             k, leg, limit, value = hit
@@ -364,7 +385,7 @@ def simulate(
             n_kept = done + k
             X, TAU, ETA, t, mu_r = X[:n_kept], TAU[:n_kept], ETA[:n_kept], t[:n_kept], mu_r[:n_kept]
             break
-        x, E, Z = xs[:, m - 1], np.array(Es)[:, m - 1], np.array(Zs)[:, m - 1]
+        x, E, Z = xs[m - 1].copy(), Es[m - 1].copy(), Zs[m - 1].copy()
         done += m
     seconds = time.perf_counter() - start
     mu, dmu = X[:, :6], X[:, 6:]
