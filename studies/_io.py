@@ -53,3 +53,23 @@ def markdown_table(df, floatfmt: str = ".4g") -> str:
     lines = ["| " + " | ".join(map(str, cols)) + " |", "| " + " | ".join("---" for _ in cols) + " |"]
     lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
     return "\n".join(lines) + "\n"
+
+
+def run_study(main, doc: str, name: str, workers: bool = False, interrupted: str | None = None) -> None:
+    """The command line of a study: --out, --quick (and --workers); Ctrl-C exits cleanly."""
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog=f"python -m studies.{name}", description=doc,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="results", help="output folder (default results/)")
+    ap.add_argument("--quick", action="store_true", help="a reduced run that finishes in well under a minute")
+    if workers:
+        ap.add_argument("--workers", type=int, help="processes (default: all cores)")
+    a = ap.parse_args()
+    extra = {"workers": a.workers} if workers else {}
+    try:
+        main(a.out, "quick" if a.quick else "full", **extra)
+    except KeyboardInterrupt:
+        sys.exit(f"\n{name}: interrupted; " + (interrupted or "files already written are complete, the rest "
+                                                             "were not started"))

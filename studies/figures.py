@@ -8,15 +8,13 @@ and writes fig5_circle.png, fig6_polygon.png and fig7_error_norms.png.
 
 from __future__ import annotations
 
-import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from control.simulate import CONTROLLERS
 
-from ._io import save_figure
+from ._io import run_study, save_figure
 from .table4 import run_all
 
 COLORS = {"ctc": "tab:red", "pcwo": "tab:orange", "pc": "tab:blue"}
@@ -97,11 +95,4 @@ def main(out_dir="results", budget="full") -> list[Path]:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", default="results", help="output folder (default results/)")
-    ap.add_argument("--quick", action="store_true", help="first 10 s of each path only")
-    a = ap.parse_args()
-    try:
-        main(a.out, "quick" if a.quick else "full")
-    except KeyboardInterrupt:
-        sys.exit("figures: interrupted; files already written are complete, the rest were not started")
+    run_study(main, __doc__, "figures")

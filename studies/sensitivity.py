@@ -11,7 +11,6 @@ at once, so an interrupt keeps them all.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -23,7 +22,7 @@ from control.batch import RunSpec, run_batch
 from control.paths import Circle
 from control.simulate import CONTROLLERS, Gains
 
-from ._io import markdown_table, save_figure, write_text
+from ._io import run_study, markdown_table, save_figure, write_text
 
 FULL = {
     "estimate_scale": [0.8, 0.9, 1.0, 1.1, 1.2],
@@ -142,12 +141,4 @@ def _figures(df, outcomes, out):
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", default="results", help="output folder (default results/)")
-    ap.add_argument("--quick", action="store_true", help="a reduced sweep of 10 s runs, under a minute")
-    ap.add_argument("--workers", type=int, help="processes (default: all cores)")
-    a = ap.parse_args()
-    try:
-        main(a.out, "quick" if a.quick else "full", a.workers)
-    except KeyboardInterrupt:
-        sys.exit("\nsensitivity: interrupted; the finished runs are in sensitivity.csv")
+    run_study(main, __doc__, "sensitivity", workers=True, interrupted="the finished runs are in sensitivity.csv")

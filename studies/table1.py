@@ -10,7 +10,6 @@ limits and shown beside ours; they break clearance and the singularity margin.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -22,7 +21,7 @@ from design.workspace import check_box
 from dynamics import kinematics as kin
 from dynamics.params import DESIGNS, PAPER_DESIGN_FOR, WORKSPACES, Geometry
 
-from ._io import markdown_table, save_figure, write_text
+from ._io import run_study, markdown_table, save_figure, write_text
 
 RELAXED_D_MAX = 1.1  # m: admits W3 (SPEC section 7), reported beside the eq. 32 run
 
@@ -152,11 +151,4 @@ def _margins_figure(ours, path):
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", default="results", help="output folder (default results/)")
-    ap.add_argument("--quick", action="store_true", help="a small GA and no DE baseline, for a fast check")
-    a = ap.parse_args()
-    try:
-        main(a.out, "quick" if a.quick else "full")
-    except KeyboardInterrupt:
-        sys.exit("table1: interrupted; files already written are complete, the rest were not started")
+    run_study(main, __doc__, "table1")

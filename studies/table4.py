@@ -10,7 +10,6 @@ crossings and peak joint efforts.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -21,7 +20,7 @@ from control.paths import Circle, Polygon
 from control.simulate import CONTROLLERS, Disturbances, simulate
 from dynamics.params import DESIGNS
 
-from ._io import markdown_table, write_text
+from ._io import run_study, markdown_table, write_text
 
 # Table 4 of the paper: (kappa_rms mm, phi_rms deg) per controller and path.
 PAPER = {
@@ -95,11 +94,4 @@ def main(out_dir="results", budget="full") -> list[Path]:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", default="results", help="output folder (default results/)")
-    ap.add_argument("--quick", action="store_true", help="first 10 s of each path only")
-    a = ap.parse_args()
-    try:
-        main(a.out, "quick" if a.quick else "full")
-    except KeyboardInterrupt:
-        sys.exit("table4: interrupted; files already written are complete, the rest were not started")
+    run_study(main, __doc__, "table4")
