@@ -87,6 +87,22 @@ class Disturbances:
         return mu.T, dmu.T, dist.T
 
 
+def control_law(f, mu_m, dmu_m, ref, E, Z, p_hat, gains, Ts):
+    """The one law behind CTC, PCWO and PC (see the module docstring), as CasADi expressions.
+
+    f are the model's symbolic Functions; mu_m, dmu_m what the controller measures; ref the
+    18 references; E, Z the integrals of e and xi. Returns tau_c, E_next, Z_next, eta_hat.
+    """
+    KP, KD, K, Lam, Gam = (gains[6 * i:6 * i + 6] for i in range(5))
+    e, de = ref[:6] - mu_m, ref[6:12] - dmu_m
+    xi = de + 2 * Lam * e + Lam**2 * E
+    eta = Gam * Z
+    a = ref[12:] + KP * e + KD * de + 2 * Lam * de + Lam**2 * e + K * xi + eta
+    tau_c = ca.mtimes(f["mass_matrix"](mu_m, p_hat), a) + f["coriolis_dmu"](mu_m, dmu_m, p_hat) \
+        + f["gravity"](mu_m, p_hat)
+    return tau_c, E + Ts * e, Z + Ts * xi, eta
+
+
 class ClosedLoop:
     """The compiled closed-loop step of one design, over chunks of ``chunk`` steps.
 
@@ -99,17 +115,12 @@ class ClosedLoop:
     def __init__(self, geom: Geometry, Ts: float = TS, chunk: int = 1000, compiled: bool = True):
         self.geometry, self.Ts, self.chunk = geom, Ts, chunk
         f = symbolic_functions(geom)
-        fd, M, Cdmu, g = f["forward_dynamics"], f["mass_matrix"], f["coriolis_dmu"], f["gravity"]
+        fd = f["forward_dynamics"]
         x, E, Z = ca.MX.sym("x", 12), ca.MX.sym("E", 6), ca.MX.sym("Z", 6)
         ref, noise, dist = ca.MX.sym("ref", 18), ca.MX.sym("noise", 12), ca.MX.sym("dist", 6)
         p, ph, fr, k = ca.MX.sym("p", 11), ca.MX.sym("p_hat", 11), ca.MX.sym("fr", 5), ca.MX.sym("gains", 30)
-        KP, KD, K, Lam, Gam = (k[6 * i:6 * i + 6] for i in range(5))
         mu_m, dmu_m = x[:6] + noise[:6], x[6:] + noise[6:]
-        e, de = ref[:6] - mu_m, ref[6:12] - dmu_m
-        xi = de + 2 * Lam * e + Lam**2 * E
-        eta = Gam * Z
-        a = ref[12:] + KP * e + KD * de + 2 * Lam * de + Lam**2 * e + K * xi + eta
-        tau_c = ca.mtimes(M(mu_m, ph), a) + Cdmu(mu_m, dmu_m, ph) + g(mu_m, ph)
+        tau_c, E_next, Z_next, eta = control_law(f, mu_m, dmu_m, ref, E, Z, ph, k, Ts)
         tau = tau_c + dist
 
         def rate(s):
@@ -121,7 +132,7 @@ class ClosedLoop:
         k4 = rate(x + Ts * k3)
         x_next = x + Ts / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         step = ca.Function("closed_loop_step", [x, E, Z, ref, noise, dist, p, ph, fr, k],
-                           [x_next, E + Ts * e, Z + Ts * xi, tau_c, eta])
+                           [x_next, E_next, Z_next, tau_c, eta])
         steps = step.mapaccum("closed_loop_steps", chunk, [0, 1, 2], [0, 1, 2])
         # The constants enter once a chunk, not once a step.
         REF, NOISE, DIST = ca.MX.sym("REF", 18, chunk), ca.MX.sym("NOISE", 12, chunk), ca.MX.sym("DIST", 6, chunk)

@@ -273,13 +273,18 @@ def cmd_simulate(args) -> int:
         raise UsageError("--omega must be positive (rad/s) and --orientation-scale non-negative")
     path = make_path(args.path, args.omega, args.orientation_scale)
     dist = Disturbances.off() if args.no_noise else Disturbances()
+    run = simulate
+    if args.plant == "mujoco":
+        from control.mujoco_plant import simulate_mujoco as run
     try:
-        res = simulate(path, args.controller, geom, duration=args.duration, estimate_scale=args.estimate_scale,
-                       payload=args.payload, disturbances=dist, seed=args.seed)
+        res = run(path, args.controller, geom, duration=args.duration, estimate_scale=args.estimate_scale,
+                  payload=args.payload, disturbances=dist, seed=args.seed)
     except KeyboardInterrupt:
         print("rprs simulate: interrupted; nothing was written", file=sys.stderr)
         return 130
     summary = res.summary()
+    if args.plant == "mujoco":
+        summary["max_constraint_violation_m"] = res.info["max_constraint_violation_m"]
     if args.out:
         from pathlib import Path
 
@@ -395,6 +400,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="deterministic mode: noise and external disturbance off (friction stays)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
     p.add_argument("--out", help="folder for the time series CSV")
+    p.add_argument("--plant", choices=["casadi", "mujoco"], default="casadi",
+                   help="casadi: the task-space model (default); mujoco: the same robot as a closed chain in "
+                        "MuJoCo, driven through its joints (stops at a forward singularity)")
     _add_design(p)
     p.set_defaults(run=cmd_simulate)
 

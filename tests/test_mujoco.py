@@ -31,3 +31,63 @@ def test_the_tiny_axial_link_inertia_does_not_change_the_result():
     # Its effect is linear in the axial inertia: at 1e-9 kg m^2 it is 100x below that at 1e-7.
     e9, e7 = np.linalg.norm(Ms[0] - ours), np.linalg.norm(Ms[1] - ours)
     assert e9 < 1e-10 * np.linalg.norm(ours) and e7 / e9 > 50
+
+
+def test_static_efforts_hold_the_platform_in_mujoco():
+    import mujoco
+
+    from dynamics.kinematics import jacobian
+
+    geom = DESIGNS["vp"]
+    m, d = mp.load(geom)
+    mu = np.array([0.02, -0.01, 0.15, 0.05, -0.03, 0.02])
+    mp.set_pose(m, d, geom, mu)
+    g = np.array(model(geom, compiled=False).gravity(mu, TABLE2.vector())).ravel()
+    rho = np.linalg.solve(jacobian(mu, geom).T, g)  # rho = J^-T g(mu)
+    body = m.body("platform").id
+    start = d.xpos[body].copy()
+    for _ in range(1000):  # 1 s
+        d.ctrl[:] = rho
+        mujoco.mj_step(m, d)
+    assert np.linalg.norm(d.xpos[body] - start) < 0.05e-3
+
+
+VALIDATION = [("polygon", 1.0), ("circle", 0.2)]  # SPEC section 6: singularity-free on vp
+
+
+@pytest.fixture(scope="module")
+def agreement():
+    from control.mujoco_plant import simulate_mujoco
+    from control.paths import path
+    from control.simulate import Disturbances, simulate
+
+    out = {}
+    for name, scale in VALIDATION:
+        for c in ("ctc", "pcwo", "pc"):
+            P = path(name, 0.1, scale)
+            kw = dict(disturbances=Disturbances.off())
+            out[(name, c)] = (simulate_mujoco(P, c, DESIGNS["vp"], **kw), simulate(P, c, DESIGNS["vp"], **kw))
+    return out
+
+
+@pytest.mark.parametrize("case", [(n, c) for n, _ in VALIDATION for c in ("ctc", "pcwo", "pc")],
+                         ids=lambda x: f"{x[0]}-{x[1]}")
+def test_mujoco_closed_loop_agrees_with_the_casadi_plant(agreement, case):
+    mj, ca_ = agreement[case]
+    assert mj.completed and ca_.completed
+    assert mj.kappa_rms_mm == pytest.approx(ca_.kappa_rms_mm, rel=0.01)
+    assert np.abs(mj.mu[:, :3] - ca_.mu[:, :3]).max() < 0.2e-3
+    assert np.degrees(np.abs(mj.mu[:, 3:] - ca_.mu[:, 3:]).max()) < 0.05
+    assert mj.info["max_constraint_violation_m"] < 1e-6
+
+
+def test_the_papers_circle_on_paper_w3_is_stopped_at_the_first_crossing():
+    from control.mujoco_plant import simulate_mujoco
+    from control.paths import Circle
+    from control.simulate import Disturbances
+
+    r = simulate_mujoco(Circle(), "pc", DESIGNS["paper-W3"], disturbances=Disturbances.off(), duration=10.0)
+    assert not r.completed
+    assert r.stop.time == pytest.approx(4.4, abs=0.1)
+    assert "forward singularity" in str(r.stop)
+    assert np.all(np.isfinite(r.mu)) and np.all(np.isfinite(r.rho))

@@ -44,3 +44,18 @@ def test_sensitivity_quick_writes_every_file(tmp_path):
     df = pd.read_csv(tmp_path / "sensitivity.csv")
     assert set(df.controller) == {"ctc", "pcwo", "pc"} and (df.sweep == "monte_carlo").sum() == 9
     assert "Monte Carlo" in (tmp_path / "sensitivity.md").read_text()
+
+
+def test_virtual_prototype_and_animation_quick_write_their_files(tmp_path):
+    from studies import animation, virtual_prototype
+
+    paths = virtual_prototype.main(tmp_path, "quick")
+    assert {p.name for p in paths} == {"virtual_prototype.csv", "virtual_prototype.md"}
+    df = pd.read_csv(tmp_path / "virtual_prototype.csv")
+    vp = df[df.design == "vp"]
+    assert vp.mujoco_completed.all() and (vp.max_constraint_violation_m < 1e-6).all()
+    paper = df[df.design == "paper-W3"]
+    assert (~paper.mujoco_completed).all() and paper.mujoco_stop.str.contains("forward singularity").all()
+    paths = animation.main(tmp_path, "quick")
+    assert {p.name for p in paths} == {"animation.gif", "animation_frame.png"}
+    assert all(p.stat().st_size > 10_000 for p in paths)
