@@ -41,6 +41,8 @@ def main(out_dir="results", budget="full") -> list[Path]:
                     "max_position_difference_mm": 1e3 * float(np.abs(mj.mu[:, :3] - ref.mu[:n, :3]).max()),
                     "max_orientation_difference_deg": float(np.degrees(np.abs(mj.mu[:, 3:] - ref.mu[:n, 3:]).max())),
                     "max_constraint_violation_m": mj.info["max_constraint_violation_m"],
+                    "casadi_crossings": len(ref.singular_crossings),
+                    "casadi_first_crossing_s": ref.singular_crossings[0] if ref.singular_crossings else np.nan,
                     "mujoco_completed": mj.completed, "mujoco_stop": "" if mj.stop is None else str(mj.stop),
                     "mujoco_seconds_per_100s": mj.seconds / max(mj.t[-1], 1e-9) * 100 if n else np.nan,
                 })
@@ -53,7 +55,9 @@ def main(out_dir="results", budget="full") -> list[Path]:
           "updates; the platform's measured pose and rates come from its free body; the efforts go to the "
           "six actuated joints as rho = J^-T tau. Differences are over the samples both runs have. On the "
           "paper's circle and design, the joint-space plant stops at the first forward-singularity crossing, "
-          "where no joint effort can hold the platform; the task-space plant runs on.", "",
+          "where no joint effort can hold the platform; the task-space plant runs on. The same happens "
+          "on vp wherever the actual motion (not the reference, which keeps s >= 0.08) crosses the "
+          "singularity: casadi_crossings counts the task-space plant's crossings in the same case.", "",
           markdown_table(df.drop(columns=["mujoco_seconds_per_100s"]))]
     paths.append(write_text(out / "virtual_prototype.md", "\n".join(md) + "\n"))
     for p in paths:
