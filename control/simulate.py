@@ -168,7 +168,8 @@ class GuardStop:
     value: float
 
     def __str__(self):
-        return f"stopped at t = {self.time:.3f} s: leg {self.leg} {self.limit} ({self.value:.4g})"
+        where = f"leg {self.leg}" if self.leg else "platform"  # leg 0: not one leg's limit
+        return f"stopped at t = {self.time:.3f} s: {where}: {self.limit} ({self.value:.4g})"
 
 
 def guard(mu: np.ndarray, geom: Geometry) -> tuple[int, int, str, float] | None:
