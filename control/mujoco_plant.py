@@ -18,7 +18,7 @@ import warnings
 import casadi as ca
 import numpy as np
 
-from dynamics.kinematics import ik, ik_expr, leg_coordinates, rotation, rotation_entries
+from dynamics.kinematics import ik, ik_expr, leg_coordinates, omega_body, rotation, rotation_sx
 from dynamics.params import TABLE2, Geometry, Inertia
 
 AXIAL = 1e-9  # kg m^2: a slender link's axial inertia, which MuJoCo needs positive
@@ -141,12 +141,7 @@ def phi_map(geom: Geometry):
         parts = ca.vertsplit(mu)
         q = ca.vertcat(*ik_expr(parts, geom))
         phis = ca.vertcat(*[ca.asin(h / geom.l) for _, _, h in leg_coordinates(parts, geom)])
-        Rm = ca.SX(3, 3)
-        for a, row in enumerate(rotation_entries(mu[3], mu[4], mu[5])):
-            for b, e in enumerate(row):
-                Rm[a, b] = e
-        W = Rm.T @ ca.jtimes(Rm, mu, dmu)
-        w_body = ca.vertcat(W[2, 1], W[0, 2], W[1, 0])
+        w_body = omega_body(rotation_sx(mu[3], mu[4], mu[5]), mu, dmu)
         rates = ca.vertcat(ca.jacobian(q, mu) @ dmu, ca.jacobian(phis, mu) @ dmu, dmu[:3], w_body)
         f = ca.Function("phi", [mu], [ca.jacobian(rates, dmu)])
         _PHI[geom] = lambda m: np.array(f(m))
@@ -200,12 +195,8 @@ class MujocoController:
         angles = ca.vertcat(ca.atan2(R[1, 0], R[0, 0]), -ca.asin(R[2, 0]), ca.atan2(R[2, 1], R[2, 2]))
         # Euler rates from the body angular velocity: w_b = Em(angles) a_dot (eq. 2's chain rule).
         a, ad = ca.SX.sym("a", 3), ca.SX.sym("ad", 3)
-        Ra = ca.SX(3, 3)
-        for i_, row in enumerate(rotation_entries(a[0], a[1], a[2])):
-            for j_, e in enumerate(row):
-                Ra[i_, j_] = e
-        W = Ra.T @ ca.jtimes(Ra, a, ad)
-        Em = ca.Function("Em", [a], [ca.jacobian(ca.vertcat(W[2, 1], W[0, 2], W[1, 0]), ad)])(angles)
+        w_b = omega_body(rotation_sx(a[0], a[1], a[2]), a, ad)
+        Em = ca.Function("Em", [a], [ca.jacobian(w_b, ad)])(angles)
         mu = ca.vertcat(meas[:3], angles)
         dmu = ca.vertcat(meas[7:10], ca.solve(Em, meas[10:13]))
         mu_m, dmu_m = mu + noise[:6], dmu + noise[6:]

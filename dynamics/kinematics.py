@@ -40,6 +40,21 @@ def rotation_entries(alpha, beta, gamma):
     ]
 
 
+def rotation_sx(alpha, beta, gamma) -> ca.SX:
+    """Eq. 2 as a CasADi 3 x 3 matrix of expressions."""
+    R = ca.SX(3, 3)
+    for i, row in enumerate(rotation_entries(alpha, beta, gamma)):
+        for j, e in enumerate(row):
+            R[i, j] = e
+    return R
+
+
+def omega_body(R, x, xdot):
+    """Body angular velocity (R^T R_dot)^vee of a rotation R(x) moving with rate xdot."""
+    W = R.T @ ca.jtimes(R, x, xdot)
+    return ca.vertcat(W[2, 1], W[0, 2], W[1, 0])
+
+
 def joint_points(mu, geom: Geometry):
     """Spherical joints C_i = R C_i^P + P (eq. 3).
 

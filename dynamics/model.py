@@ -31,7 +31,7 @@ import casadi as ca
 import numpy as np
 
 from . import codegen
-from .kinematics import ik_expr, joint_points, rotation_entries
+from .kinematics import ik_expr, joint_points, omega_body, rotation_sx
 from .params import G, INERTIA_FIELDS, Friction, Geometry, Inertia
 
 FORMULATIONS = ("lagrange", "newton-euler", "leg-space")
@@ -53,7 +53,7 @@ def _sym():
 
 
 class _Bodies:
-    """Positions of every body point as expressions of mu, shared by both formulations."""
+    """Positions of every body point as expressions of mu, shared by the Lagrange and NE formulations."""
 
     def __init__(self, geom: Geometry, mu, p):
         P = dict(zip(INERTIA_FIELDS, ca.vertsplit(p)))
@@ -66,10 +66,8 @@ class _Bodies:
         self.D = [b + ca.vertcat(0, 0, geom.delta) for b in self.B]
         self.mid = [(d + c) / 2 for d, c in zip(self.D, self.C)]
         self.u = [(c - d) / geom.l for d, c in zip(self.D, self.C)]
-        self.R = ca.SX(3, 3)
-        for i, row in enumerate(rotation_entries(mu[3], mu[4], mu[5])):
-            for j, e in enumerate(row):
-                self.R[i, j] = e
+        self.R = rotation_sx(mu[3], mu[4], mu[5])
+        self.mu_position = mu[:3]
         self.m_platform = P["m_p"] + P["payload"]
         self.I_platform = ca.diag(ca.vertcat(P["I_px"], P["I_py"], P["I_pz"]))
         # The circular slider and the linear slider both turn with theta about the base axis.
@@ -85,24 +83,27 @@ class _Bodies:
         out.append((self.m_platform, self.mu_position))
         return out
 
+    def weights(self):
+        """(mass, point) pairs that gravity acts on: the links' midpoints and the platform."""
+        return [(self.P["m_l"], m) for m in self.mid] + [(self.m_platform, self.mu_position)]
+
     def potential(self):
-        return G * (sum(self.P["m_l"] * m[2] for m in self.mid) + self.m_platform * self.mu_position[2])
+        return G * sum(m * x[2] for m, x in self.weights())
 
 
-def _omega_body(R, mu, dmu):
-    """Body angular velocity (R^T R_dot)^vee."""
-    W = R.T @ ca.jtimes(R, mu, dmu)
-    return ca.vertcat(W[2, 1], W[0, 2], W[1, 0])
-
-
-def _lagrange(b: _Bodies, mu, dmu):
+def _energies(b: _Bodies, mu, dmu):
+    """Kinetic and potential energy T(mu, mu_dot), V(mu) of the ten bodies."""
     T = 0
     for m, x in b.particles():
         v = ca.jtimes(x, mu, dmu)
         T += 0.5 * m * ca.dot(v, v)
-    w = _omega_body(b.R, mu, dmu)
+    w = omega_body(b.R, mu, dmu)
     T += 0.5 * ca.dot(w, b.I_platform @ w)
-    V = b.potential()
+    return T, b.potential()
+
+
+def _lagrange(b: _Bodies, mu, dmu):
+    T, V = _energies(b, mu, dmu)
     M = ca.hessian(T, dmu)[0]
     g = ca.gradient(V, mu)
     Mdmu = M @ dmu
@@ -114,14 +115,13 @@ def _newton_euler(b: _Bodies, mu, dmu):
     M = ca.SX.zeros(6, 6)
     bias = ca.SX.zeros(6)
     g = ca.SX.zeros(6)
-    masses_with_weight = {id(m) for m in b.mid} | {id(b.mu_position)}
     for m, x in b.particles():
         Jx = ca.jacobian(x, mu)
         M += m * (Jx.T @ Jx)
         bias += m * (Jx.T @ ca.jtimes(Jx @ dmu, mu, dmu))
-        if id(x) in masses_with_weight:
-            g += m * G * Jx[2, :].T
-    w = _omega_body(b.R, mu, dmu)
+    for m, x in b.weights():
+        g += m * G * ca.jacobian(x[2], mu).T
+    w = omega_body(b.R, mu, dmu)
     Jw = ca.jacobian(w, dmu)
     I = b.I_platform
     M += Jw.T @ I @ Jw
@@ -143,28 +143,24 @@ def _leg_space(geom: Geometry, mu, dmu, p):
     M = ca.SX.zeros(6, 6)
     bias = ca.SX.zeros(6)
     g = ca.SX.zeros(6)
-    R = ca.SX(3, 3)
-    for i, row in enumerate(rotation_entries(mu[3], mu[4], mu[5])):
-        for j, e in enumerate(row):
-            R[i, j] = e
+    # A leg in its own coordinates C (eqs. 4-7 in terms of C); the same for all three.
+    rho = ca.sqrt(c[0] ** 2 + c[1] ** 2)
+    theta = ca.atan2(c[1], c[0])
+    h = c[2] - geom.delta
+    d = ca.sqrt(geom.l**2 - h * h) + rho
+    B = ca.vertcat(d * c[0] / rho, d * c[1] / rho, 0)
+    D = B + ca.vertcat(0, 0, geom.delta)
+    Mleg, bleg = ca.SX.zeros(3, 3), ca.SX.zeros(3)
+    for m, x in [(I_theta, theta), (P["m_b"], B), (P["m_l"], (D + c) / 2), (P["I_l"], (c - D) / geom.l)]:
+        Jx = ca.jacobian(x, c)
+        Mleg += m * (Jx.T @ Jx)
+        bleg += m * (Jx.T @ ca.jtimes(Jx @ cd, c, cd))
+    leg = ca.Function("leg", [c, cd, p], [Mleg, bleg])
+    R = rotation_sx(mu[3], mu[4], mu[5])
     for cp in geom.attachments:
         Ci = mu[:3] + R @ ca.DM(cp)
         Gi = ca.jacobian(Ci, mu)
         Gdot_dmu = ca.jtimes(Gi @ dmu, mu, dmu)
-        # The leg in its own coordinates C (eqs. 4-7 in terms of C).
-        rho = ca.sqrt(c[0] ** 2 + c[1] ** 2)
-        theta = ca.atan2(c[1], c[0])
-        h = c[2] - geom.delta
-        d = ca.sqrt(geom.l**2 - h * h) + rho
-        B = ca.vertcat(d * c[0] / rho, d * c[1] / rho, 0)
-        D = B + ca.vertcat(0, 0, geom.delta)
-        parts = [(I_theta, theta), (P["m_b"], B), (P["m_l"], (D + c) / 2), (P["I_l"], (c - D) / geom.l)]
-        Mleg, bleg = ca.SX.zeros(3, 3), ca.SX.zeros(3)
-        for m, x in parts:
-            Jx = ca.jacobian(x, c)
-            Mleg += m * (Jx.T @ Jx)
-            bleg += m * (Jx.T @ ca.jtimes(Jx @ cd, c, cd))
-        leg = ca.Function("leg", [c, cd, p], [Mleg, bleg])
         Mi, bi = leg(Ci, Gi @ dmu, p)
         M += Gi.T @ Mi @ Gi
         bias += Gi.T @ (Mi @ Gdot_dmu + bi)
@@ -172,7 +168,7 @@ def _leg_space(geom: Geometry, mu, dmu, p):
     m_p = P["m_p"] + P["payload"]
     M[:3, :3] += m_p * ca.SX.eye(3)
     g[2] += m_p * G
-    w = _omega_body(R, mu, dmu)
+    w = omega_body(R, mu, dmu)
     Jw = ca.jacobian(w, dmu)
     I = ca.diag(ca.vertcat(P["I_px"], P["I_py"], P["I_pz"]))
     M += Jw.T @ I @ Jw
@@ -187,16 +183,15 @@ def symbolic_functions(geom: Geometry, formulation: str = DEFAULT_FORMULATION) -
         raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
     mu, dmu, tau, p, fr = _sym()
     b = _Bodies(geom, mu, p)
-    b.mu_position = mu[:3]
     q, J = b.q, ca.jacobian(b.q, mu)
     if formulation == "lagrange":
         T, V, M, g, Cdmu = _lagrange(b, mu, dmu)
     elif formulation == "leg-space":
         M, g, Cdmu = _leg_space(geom, mu, dmu, p)
-        T, V = _lagrange(b, mu, dmu)[:2]
+        T, V = _energies(b, mu, dmu)
     else:
         M, g, Cdmu = _newton_euler(b, mu, dmu)
-        T, V = _lagrange(b, mu, dmu)[:2]  # energies are not part of the NE path's dynamics
+        T, V = _energies(b, mu, dmu)  # energies are not part of the NE path's dynamics
     M = 0.5 * (M + M.T)  # exact in exact arithmetic; removes rounding asymmetry
     # Christoffel-built C: C_kj = 1/2 sum_i (dM_kj/dmu_i + dM_ki/dmu_j - dM_ij/dmu_k) dmu_i.
     dMdmu = ca.jacobian(M @ dmu, mu)
