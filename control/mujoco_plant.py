@@ -453,17 +453,7 @@ class MujocoPlant:
             data.ctrl[:] = rho
             data.qfrc_applied[act] = -(self._b * qd + self._fc * np.tanh(qd / self.friction.v_s))
             mujoco.mj_step(model, data)
-        n = m if stopped is None else stopped
-        return Chunk(
-            MU[:n],
-            DMU[:n],
-            TAU[:n],
-            ETA[:n],
-            RHO[:n],
-            S[:n],
-            stopped,
-            {"max_constraint_violation_m": self.max_violation},
-        )
+        return self._chunk((MU, DMU, TAU, ETA, RHO, S), m if stopped is None else stopped, stopped)
 
     def _advance_c(self, ref, noise, dist) -> Chunk:
         """The same chunk as the Python loop, in one call into mujoco_loop.c."""
@@ -484,17 +474,11 @@ class MujocoPlant:
             raise MemoryError("the C co-simulation loop could not allocate the controller's work memory")
         self.max_violation = float(self._state[14])
         self._s0 = float(self._state[12]) if self._state[13] else None
-        stopped = n if stop.value else None
-        return Chunk(
-            MU[:n],
-            DMU[:n],
-            TAU[:n],
-            ETA[:n],
-            RHO[:n],
-            S[:n],
-            stopped,
-            {"max_constraint_violation_m": self.max_violation},
-        )
+        return self._chunk((MU, DMU, TAU, ETA, RHO, S), n, n if stop.value else None)
+
+    def _chunk(self, rows, n: int, stopped: int | None) -> Chunk:
+        """The first n rows of the chunk's records, with the constraint-violation maximum so far."""
+        return Chunk(*(a[:n] for a in rows), stopped, {"max_constraint_violation_m": self.max_violation})
 
 
 __all__ = [

@@ -58,32 +58,32 @@ def specs(
     ]
 
 
+def run_row(o, paper=PAPER) -> dict:
+    """One run's columns: its labels, our kappa_rms and phi_rms beside the paper's (NaN where it has none),
+    its forward-singularity crossings, peak joint efforts and why it stopped."""
+    lab, s = dict(o.spec.labels), o.summary
+    pk, pf = paper.get((lab["path"], o.spec.controller), (np.nan, np.nan))
+    crossings = s["singular_crossings"]
+    return {
+        **lab,
+        "controller": o.spec.controller,
+        "plant": o.spec.plant,
+        "kappa_rms_mm": s["kappa_rms_mm"],
+        "paper_kappa_rms_mm": pk,
+        "phi_rms_deg": s["phi_rms_deg"],
+        "paper_phi_rms_deg": pf,
+        "singular_crossings": len(crossings),
+        "first_crossing_s": crossings[0] if crossings else np.nan,
+        "peak_rho_rotary_Nm": max(s["peak_rho"][:3]),
+        "peak_rho_prismatic_N": max(s["peak_rho"][3:]),
+        "completed": s["completed"],
+        "stop": "" if s["stop"] is None else s["stop"]["message"],
+        "seconds": round(s["seconds"], 2),
+    }
+
+
 def rows_of(outcomes) -> pd.DataFrame:
-    rows = []
-    for o in outcomes:
-        lab, s = dict(o.spec.labels), o.summary
-        pk, pf = PAPER[(lab["path"], o.spec.controller)]
-        crossings = s["singular_crossings"]
-        rows.append(
-            {
-                "path": lab["path"],
-                "controller": o.spec.controller,
-                "mode": lab["mode"],
-                "plant": o.spec.plant,
-                "kappa_rms_mm": s["kappa_rms_mm"],
-                "paper_kappa_rms_mm": pk,
-                "phi_rms_deg": s["phi_rms_deg"],
-                "paper_phi_rms_deg": pf,
-                "singular_crossings": len(crossings),
-                "first_crossing_s": crossings[0] if crossings else np.nan,
-                "peak_rho_rotary_Nm": max(s["peak_rho"][:3]),
-                "peak_rho_prismatic_N": max(s["peak_rho"][3:]),
-                "completed": s["completed"],
-                "stop": "" if s["stop"] is None else s["stop"]["message"],
-                "seconds": round(s["seconds"], 2),
-            }
-        )
-    return pd.DataFrame(rows)
+    return pd.DataFrame([run_row(o) for o in outcomes])
 
 
 def improvements(df: pd.DataFrame, mode: str) -> list[str]:

@@ -42,6 +42,8 @@ from . import table4 as table4_study
 from ._io import markdown_table, pyplot, run_study, save_figure, write_text
 from .table4 import PAPER
 
+POLYGON_PAPER = {k: v for k, v in PAPER.items() if k[0] == "polygon"}  # our circle is scaled
+
 LIMITS = ReachLimits(stroke_reserve=PATH_RESERVE)
 W3 = DESIGNS["paper-W3"]
 SEED = 1  # the GA's seed (rprs optimize's default); the runs' disturbances use seed 0, as Table 4
@@ -290,34 +292,18 @@ def table4_specs(designs: dict, scale: float, duration):
 
 
 def table4_rows(outcomes, path_crossings: dict) -> pd.DataFrame:
+    """Table 4's columns (the paper's values on the polygon only: our circle is scaled), with the path's
+    crossings on each design and where and why a run stopped."""
     rows = []
     for o in outcomes:
-        lab, s = dict(o.spec.labels), o.summary
-        pk, pf = PAPER[(lab["path"], o.spec.controller)] if lab["path"] == "polygon" else (np.nan, np.nan)
-        crossings = s["singular_crossings"]
-        stop = s["stop"]
-        rows.append(
-            {
-                "design": lab["design"],
-                "path": lab["path"],
-                "controller": o.spec.controller,
-                "mode": lab["mode"],
-                "plant": o.spec.plant,
-                "kappa_rms_mm": s["kappa_rms_mm"],
-                "paper_kappa_rms_mm": pk,
-                "phi_rms_deg": s["phi_rms_deg"],
-                "paper_phi_rms_deg": pf,
-                "path_crossings": path_crossings[(lab["design"], lab["path"])],
-                "singular_crossings": len(crossings),
-                "first_crossing_s": crossings[0] if crossings else np.nan,
-                "peak_rho_rotary_Nm": max(s["peak_rho"][:3]),
-                "peak_rho_prismatic_N": max(s["peak_rho"][3:]),
-                "completed": s["completed"],
-                "stop_s": np.nan if stop is None else stop["time"],
-                "stop": "" if stop is None else stop["limit"].split(";")[0],
-                "seconds": round(s["seconds"], 2),
-            }
+        row = table4_study.run_row(o, POLYGON_PAPER)
+        stop = o.summary["stop"]
+        row.update(
+            stop="" if stop is None else stop["limit"].split(";")[0],
+            stop_s=np.nan if stop is None else stop["time"],
+            path_crossings=path_crossings[(row["design"], row["path"])],
         )
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
