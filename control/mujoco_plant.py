@@ -478,7 +478,8 @@ class MujocoPlant:
 
     def _chunk(self, rows, n: int, stopped: int | None) -> Chunk:
         """The first n rows of the chunk's records, with the constraint-violation maximum so far."""
-        return Chunk(*(a[:n] for a in rows), stopped, {"max_constraint_violation_m": self.max_violation})
+        mu, dmu, tau, eta, rho, s = (a[:n] for a in rows)
+        return Chunk(mu, dmu, tau, eta, rho, s, stopped, {"max_constraint_violation_m": self.max_violation})
 
 
 __all__ = [
