@@ -13,3 +13,9 @@ repos:
         language: system
         pass_filenames: false
         types: [python]
+      - id: mypy-tree
+        name: mypy (studies, bench, tests and docs, against the installed package)
+        entry: mypy studies bench tests docs
+        language: system
+        pass_filenames: false
+        types: [python]

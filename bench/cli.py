@@ -5,18 +5,23 @@
 For each command it times the whole process (start-up, imports, argument checks, the
 work, the output), best of ``--repeat``, and the command's core measured in the same
 run: the closed loop's own time for ``simulate`` (which it reports), and the library
-call in this process for the others. It also times a bare ``import numpy, casadi``, the
-floor every command pays. The target of ``simulate`` (SPEC paths, 100 s simulated) is
-a whole process within 1.5 x its loop plus that import.
+call in this process for the others; it prints both and their ratio. It also times a
+bare ``import numpy, casadi``, the floor every command pays. The targets (issue 14):
+``simulate`` (the circle, 100 s simulated) a whole process within 1.5 x its loop plus
+that import; ``optimize --workspace W1`` within 5 s; ``fk --joints-file`` (a 120 s log
+at 1 kHz on vp) within 20 us a sample for its core, ``fk_track``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 
 def _process(args, repeat):
@@ -58,40 +63,69 @@ def main():
     import numpy as np
 
     from rprs.control import Circle, Disturbances, simulate
-    from rprs.design import BoxTask, optimize
-    from rprs.dynamics import DESIGNS, WORKSPACES, check_pose, model
+    from rprs.control.export import generate
+    from rprs.control.mujoco_plant import export_mjcf
+    from rprs.design import BoxTask, PathTask, optimize
+    from rprs.dynamics import DESIGNS, WORKSPACES, check_pose, ik, model
     from rprs.dynamics.effort import TaskSamples, efforts
+    from rprs.dynamics.forward_kinematics import fk_track
     from rprs.dynamics.paths import Polygon
 
     W3, VP = DESIGNS["paper-W3"], DESIGNS["vp"]
     mu = np.array([0.05, 0, 0.2, 0, 0, 0])
+    tmp = Path(tempfile.mkdtemp(prefix="rprs-bench-cli-"))
+    log = Circle(orientation_scale=0.2)
+    Q = ik(log(np.arange(120_000) * 1e-3)[0], VP).q
+    np.savetxt(
+        tmp / "log.csv",
+        np.c_[np.degrees(Q[:, :3]), Q[:, 3:]],
+        delimiter=",",
+        header="TH1,TH2,TH3,D1,D2,D3",
+        comments="",
+    )
     floor = _import_floor(args.repeat)
     cores = {
         "ik": lambda: check_pose(mu, W3),
+        "fk": lambda: fk_track(Q, VP),
+        "reach": lambda: PathTask(Polygon()).certify(VP),
         "model": lambda: model(W3, compiled=False).mass_matrix(mu, np.ones(11)),
         "effort": lambda: efforts(TaskSamples.from_path(Polygon()), VP),
         "optimize": lambda: optimize(BoxTask(WORKSPACES["W1"]), seed=1),
+        "export": lambda: export_mjcf(VP),
+        "export-controller": lambda: generate("pc", VP),
     }
-    commands = {
+    commands: dict[str, list] = {
         "ik": ["ik", "--pose", "0.05", "0", "0.2", "0", "0", "0", "--json"],
+        "fk": ["fk", "--joints-file", tmp / "log.csv", "--design", "vp", "--out", tmp / "poses.csv", "--json"],
+        "reach": ["reach", "--path", "polygon", "--design", "vp", "--json"],
         "model": ["model", "--pose", "0.05", "0", "0.2", "0", "0", "0", "--json"],
         "effort": ["effort", "--path", "polygon", "--design", "vp", "--json"],
         "optimize": ["optimize", "--workspace", "W1", "--seed", "1", "--json", "--quiet"],
         "simulate": ["simulate", "--path", "circle", "--controller", "pc", "--no-noise", "--json"],
+        "export": ["export", "--design", "vp", "--out", tmp / "robot.xml", "--json"],
+        "export-controller": ["export-controller", "--controller", "pc", "--design", "vp", "--out", tmp / "pc"],
     }
     simulate(Circle(), "pc", duration=1.0, disturbances=Disturbances.off())  # load the libraries once
     print(f"whole process against its core, best of {args.repeat}; `import numpy, casadi` alone: {floor:.3f} s")
-    print(f"  {'command':10s} {'process':>9s} {'core':>9s} {'process - core':>15s}  target")
-    for name, argv in commands.items():
-        wall, out = _process(argv, args.repeat)
-        if name == "simulate":
-            core = json.loads(out)["seconds"]  # the loop's own time, measured inside that process
-            target = 1.5 * core + floor
-            verdict = f"<= 1.5 x loop + import = {target:.2f} s: {'met' if wall <= target else 'NOT met'}"
-        else:
-            core = _best(cores[name], args.repeat)
-            verdict = "<= 5 s: " + ("met" if wall <= 5 else "NOT met") if name == "optimize" else ""
-        print(f"  {name:10s} {wall:8.2f}s {core:8.2f}s {wall - core:14.2f}s  {verdict}")
+    print(f"  {'command':18s} {'process':>9s} {'core':>9s} {'ratio':>7s}  target")
+    try:
+        for name, argv in commands.items():
+            wall, out = _process([str(a) for a in argv], args.repeat)
+            if name == "simulate":
+                core = json.loads(out)["seconds"]  # the loop's own time, measured inside that process
+                target = 1.5 * core + floor
+                verdict = f"<= 1.5 x loop + import = {target:.2f} s: {'met' if wall <= target else 'NOT met'}"
+            else:
+                core = _best(cores[name], args.repeat)
+                verdict = ""
+            if name == "optimize":
+                verdict = "<= 5 s: " + ("met" if wall <= 5 else "NOT met")
+            if name == "fk":
+                us = core / len(Q) * 1e6
+                verdict = f"fk_track {us:.1f} us a sample of {len(Q)} <= 20 us: {'met' if us <= 20 else 'NOT met'}"
+            print(f"  {name:18s} {wall:8.2f}s {core:8.3f}s {wall / core:6.1f}x  {verdict}")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -63,7 +63,9 @@ def c_loop_ns(folder: Path, cc: str, repeat: int) -> float:
             text=True,
             cwd=folder,
         ).stdout
-        best = min(best, float(re.search(r"([0-9.]+) ns per step", out).group(1)))
+        m = re.search(r"([0-9.]+) ns per step", out)
+        assert m is not None, out
+        best = min(best, float(m.group(1)))
     return best
 
 
@@ -82,9 +84,9 @@ def casadi_map_ns(law, folder: Path) -> float:
     outs = [np.empty((n, fn.size1_out(i))) for i in range(fn.n_out())]
     buf, trigger = fn.buffer()
     for i, v in enumerate(ins):
-        buf.set_arg(i, memoryview(v))
+        buf.set_arg(i, v.data)  # type: ignore[call-arg]  # casadi stub: SWIG takes size from the buffer
     for i, v in enumerate(outs):
-        buf.set_res(i, memoryview(v))
+        buf.set_res(i, v.data)  # type: ignore[call-arg]  # casadi stub: SWIG takes size from the buffer
     trigger()
     best = np.inf
     for _ in range(5):

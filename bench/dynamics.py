@@ -63,10 +63,10 @@ def main():
         f"{'formulation':14s} {'compiled':>12s} {'VM':>12s} {'speed-up':>9s} {'vs LS VM':>9s} "
         f"{'SX instr':>9s} {'compile cold':>13s} {'from cache':>11s}"
     )
-    for form, c, v, cold, warm, n in rows:
+    for form, c, v, t_cold, t_warm, n in rows:
         print(
             f"{form:14s} {c * 1e6:9.2f} us {v * 1e6:9.2f} us {v / c:8.1f}x {base / c:8.1f}x {n:9d} "
-            f"{cold:11.1f} s {warm:9.2f} s"
+            f"{t_cold:11.1f} s {t_warm:9.2f} s"
         )
 
 

@@ -18,13 +18,14 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from typing import Any
 
 import numpy as np
 
 from tests.fk_reference import reference_fk_all  # the former scalar search, the baseline
 
 
-def best_of(fn, repeat: int) -> tuple[float, object]:
+def best_of(fn, repeat: int) -> tuple[float, Any]:
     """The least wall time of repeat calls (s), and the last result."""
     best, out = math.inf, None
     for _ in range(repeat):
@@ -71,7 +72,7 @@ def bench_fk_all(designs, n_poses, n_old, repeat, seed):
 
     for name, geom in designs:
         rng = np.random.default_rng(seed)
-        poses = []
+        poses: list[np.ndarray] = []
         while len(poses) < n_poses:  # reachable working-mode poses, tilted up to 0.5 rad
             mu = np.r_[rng.uniform(-0.04, 0.04, 2), rng.uniform(0.1, 0.3), rng.uniform(-0.5, 0.5, 3)]
             if kin.check_pose(mu, geom).reachable:

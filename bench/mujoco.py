@@ -75,7 +75,7 @@ def rollout(geom, mu0, controls, Ts):
     return seconds, state[0, -1, 1 : 1 + model.nq]  # FULLPHYSICS starts with time, then qpos
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
         "--path",
@@ -87,7 +87,7 @@ def main():
     ap.add_argument("--controller", default="pc", choices=("ctc", "pcwo", "pc"), help="control law (default pc)")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds a run (default 20)")
     ap.add_argument("--repeats", type=int, default=3, help="runs of each kind; the best counts (default 3)")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if not (args.duration > 0 and args.repeats >= 1):
         ap.error("--duration must be positive and --repeats at least 1")
     warnings.filterwarnings("ignore", message="platform inertia")
@@ -132,8 +132,11 @@ def main():
         spent, q_c = rollout(geom, mu0, controls, Ts)
         best["c_step"] = min(best["c_step"], spent / r.steps)
     py_step, c_step = best["py_step"], best["c_step"]
+    assert r.mu is not None  # kept in memory: the run is not streamed
     same = np.abs(P_replay - r.mu[:, :3]).max()  # 0 when the baseline stepped through the run's states
-    agree = abs(runs["c"].kappa_rms_mm / runs["python"].kappa_rms_mm - 1)
+    kappa_c, kappa_py = runs["c"].kappa_rms_mm, runs["python"].kappa_rms_mm
+    assert kappa_c is not None and kappa_py is not None  # completed runs of many samples
+    agree = abs(kappa_c / kappa_py - 1)
     print(
         f"MuJoCo {mujoco.__version__} co-simulation, {args.controller.upper()} on the {args.path}, design "
         f"{args.design}, {r.steps} control periods of {Ts * 1e3:g} ms ({args.duration:g} s simulated), best of "

@@ -6,8 +6,9 @@ Both search the same ``SizingProblem`` with ``EffortTerms`` as its ``extra``, bu
 ``design.pareto`` builds it (the path's seed poses and effort samples, eq. 32's bounds,
 SPEC's reach limits with rprs optimize's stroke reserve for a path). Ours runs first; pymoo
 then gets the same population and the same number of problem evaluations (our rounds,
-which grow the active sets, included). pymoo's NSGA-II runs with its own defaults (SBX
-and polynomial mutation, binary tournaments, constraint-domination), seeded.
+which grow the active sets, and every design the polish's SLSQP tries, included). pymoo's
+NSGA-II runs with its own defaults (SBX and polynomial mutation, binary tournaments,
+constraint-domination), seeded.
 
 Both final fronts are then evaluated the same way: each nondominated feasible design is
 certified over the whole path and its efforts are taken on every 1 ms sample; only
@@ -23,6 +24,7 @@ import argparse
 import sys
 import time
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +40,7 @@ def _pymoo():
     return NSGA2, Problem, minimize, get_termination
 
 
-def pymoo_problem(Problem, sizing, cols):
+def pymoo_problem(Problem: Any, sizing, cols):
     """A pymoo Problem over the whole population at once, on a SizingProblem's F (columns ``cols``) and G."""
 
     class Sizing(Problem):
@@ -64,8 +66,12 @@ def certified_front(X, task, terms, names, limits):
     from rprs.design.pareto import nondominated
     from rprs.dynamics.params import Geometry
 
+    def geometry(x) -> Geometry:  # a row [r, l, d_max]
+        r, l, d_max = map(float, x)
+        return Geometry(r, l, d_max)
+
     X = np.atleast_2d(np.asarray(X, dtype=float))
-    ok = np.array([task.certify(Geometry(*map(float, x)), limits).feasible for x in X], dtype=bool)
+    ok = np.array([task.certify(geometry(x), limits).feasible for x in X], dtype=bool)
     X = X[ok]
     if not len(X):
         return np.zeros((0, len(names))), X, 0
@@ -73,7 +79,7 @@ def certified_front(X, task, terms, names, limits):
     table = {"size": X.sum(axis=1), "torque": torque, "force": force}
     if "margin" in names:
         table["margin"] = np.array(
-            [-(task.certify(Geometry(*map(float, x)), limits).worst["singularity"].margin + limits.s_min) for x in X]
+            [-(task.certify(geometry(x), limits).worst["singularity"].margin + limits.s_min) for x in X]
         )
     F = np.stack([table[n] for n in names], axis=1)
     keep = nondominated(F)

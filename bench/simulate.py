@@ -3,9 +3,11 @@
     python -m bench.simulate [--baseline-steps 2000] [--runs 4]
 
 Prints the seconds per 100 s of simulated time (one compiled mapaccum call per chunk
-of 1000 steps), the runs per second on all cores, and the ratio against a naive
-baseline measured in the same run: a Python loop calling the compiled per-step
-function, over a short horizon, scaled to 100 000 steps.
+of 1000 steps) against the target of under 1 s on one core, the runs per second on all
+cores, and the ratio against a naive baseline measured in the same run: a Python loop
+calling the compiled per-step function, over a short horizon, scaled to 100 000 steps.
+Then the MuJoCo plant's figure, as ``python -m bench.mujoco`` prints it (``--no-mujoco``
+leaves it out): its C loop a period against bare ``mj_step``, target 2x.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--baseline-steps", type=int, default=2000, help="steps of the Python-loop baseline")
     ap.add_argument("--runs", type=int, default=4, help="100 s runs for the all-cores figure")
+    ap.add_argument("--no-mujoco", action="store_true", help="leave out the MuJoCo plant's figure")
     args = ap.parse_args()
     warnings.filterwarnings("ignore", message="platform inertia")
     from rprs.control import Circle, Disturbances, Gains, RunSpec, run_batch, simulate
@@ -61,13 +64,19 @@ def main():
         print(
             f"  {mode:14s} {sec:6.2f} s per 100 s simulated ({sec / 1e5 * 1e6:5.1f} us a step), "
             f"{naive / sec:5.1f}x faster than the Python-loop baseline; the whole simulate() call, with "
-            f"references, noise, guard and metrics (s and rho come out of the loop), {walls[mode]:.2f} s"
+            f"references, noise, guard and metrics (s and rho come out of the loop), {walls[mode]:.2f} s; "
+            f"target under 1 s: {'met' if sec < 1 else 'NOT met'}"
         )
     print(
         f"  baseline       {naive:6.2f} s per 100 s (Python loop over the compiled step, "
         f"{args.baseline_steps} steps, scaled)"
     )
     print(f"  all cores      {1 / per_run_all:6.2f} runs of 100 s a second on {workers} processes ({args.runs} runs)")
+    if not args.no_mujoco:
+        from bench import mujoco as mujoco_bench
+
+        print()
+        mujoco_bench.main([])
 
 
 if __name__ == "__main__":

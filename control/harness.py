@@ -12,13 +12,13 @@ the same numbers and the same summary.
 from __future__ import annotations
 
 import math
-import os
 import time
 
 import numpy as np
 
 from rprs.dynamics import kinematics as kin
 from rprs.dynamics.params import DESIGNS, TABLE2, Friction, Geometry, Inertia, ReachLimits
+from rprs.files import staged
 
 from .disturbances import Disturbances, Noise
 from .laws import CONTROLLERS, TS, Gains
@@ -110,37 +110,6 @@ def _make_plant(plant, geom, inertia, friction, law, compiled, rho_limit, extern
     raise ValueError(f"plant must be one of {', '.join(PLANTS)}, got {plant!r}")
 
 
-class _CsvSink:
-    """Append each chunk's rows to a CSV file being written; rename it into place when done."""
-
-    def __init__(self, path):
-        import tempfile
-        from pathlib import Path
-
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, name = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
-        self.tmp = Path(name)
-        self.f = os.fdopen(fd, "w")
-        self.header = True
-
-    def write(self, cols: dict) -> None:
-        import pandas as pd
-
-        pd.DataFrame(cols).to_csv(self.f, index=False, header=self.header)
-        self.header = False
-
-    def close(self, ok: bool) -> None:
-        from rprs.files import _umask
-
-        self.f.close()
-        if ok:
-            os.chmod(self.tmp, 0o666 & ~_umask())
-            os.replace(self.tmp, self.path)
-        else:
-            self.tmp.unlink(missing_ok=True)
-
-
 def simulate(
     path,
     controller: str = "pc",
@@ -200,96 +169,28 @@ def simulate(
     ValueError
         For bad arguments, and for a run that would not fit in memory without ``out``.
     """
-    if controller not in CONTROLLERS:
-        raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
-    from .mujoco_plant import LOOPS
-
-    if mujoco_loop not in LOOPS:
-        raise ValueError(f"mujoco_loop must be one of {', '.join(LOOPS)}, got {mujoco_loop!r}")
-    if not (math.isfinite(payload) and 0 <= payload <= 1e3):
-        raise ValueError(f"payload must be a mass in kg within [0, 1000], got {payload}")
-    if not (math.isfinite(Ts) and 1e-6 <= Ts <= 0.1):
-        raise ValueError(f"Ts must be a control period within [1 us, 100 ms], got {Ts}")
-    duration = path.duration if duration is None else duration
-    if not (math.isfinite(duration) and duration >= Ts):
-        raise ValueError(f"duration must be at least one control period ({Ts:g} s), got {duration}")
-    n = int(round(duration / Ts))
-    if out is None and n * BYTES_PER_STEP > memory_budget():
-        raise ValueError(
-            f"a run of {duration:g} s ({n} steps) needs {n * BYTES_PER_STEP / 2**30:.1f} GiB in "
-            f"memory, more than half of what is available ({memory_budget() / 2**30:.1f} GiB); "
-            "stream it to disk instead (--out DIR, or out= a CSV file)"
-        )
-    rho_limit = 1e5 if rho_limit is None else rho_limit
-    if law is not None:
-        # An exported law carries its own controller and period: running it at another would be another law.
-        theirs = getattr(law, "controller", controller)
-        if theirs != controller:
-            raise ValueError(f"the external law is the {theirs} law, but the run asks for {controller}")
-        if not math.isclose(getattr(law, "Ts", Ts), Ts, rel_tol=1e-12):
-            raise ValueError(f"the external law was built for Ts = {law.Ts:g} s, but the run steps at Ts = {Ts:g} s")
-    gvec = gains.vector(controller)
+    n = _checked_steps(path, controller, duration, Ts, mujoco_loop, law, streamed=out is not None)
+    plant_inertia = inertia.with_payload(payload)
+    inputs = LawInputs(geom.vector(), inertia.scaled(estimate_scale).vector(), gains.vector(controller), Ts)
     inertia.warn_if_not_rigid()
-    mu0 = path(np.zeros(1))[0][0]
-    start_hit = guard(mu0[None], geom)
-    if start_hit is not None or not np.all(np.isfinite(mu0)):
-        report = kin.check_pose(mu0, geom, limits) if np.all(np.isfinite(mu0)) else None
-        if report is None or not report.violations:
-            raise ValueError(f"the path's start pose is not physical: {start_hit[2] if start_hit else mu0}")
-        raise kin.ReachError(report.violations, mu0, prefix="the path's start pose mu_r(0): ")
-    inputs = LawInputs(geom.vector(), inertia.scaled(estimate_scale).vector(), gvec, Ts)
-    the_plant = _make_plant(
-        plant, geom, inertia.with_payload(payload), friction, inputs, compiled, rho_limit, law, mujoco_loop
-    )
-    chunk = the_plant.chunk
-    noise_src = Noise(disturbances, seed, n, chunk, Ts)
-    const = None if constant_disturbance is None else np.asarray(constant_disturbance, dtype=float)
-    stats = RunStats(geom, limits)
-    keep = out is None
-    parts: list = []
-    sink = None if keep else _CsvSink(out)
-    stop, ok = None, False
+    mu0 = _start_pose(path, geom, limits)
+    rho_limit = 1e5 if rho_limit is None else rho_limit
+    the_plant = _make_plant(plant, geom, plant_inertia, friction, inputs, compiled, rho_limit, law, mujoco_loop)
     the_plant.start(mu0)
-    s0 = None
+    stats = RunStats(geom, limits)
+    noise = Noise(disturbances, seed, n, the_plant.chunk, Ts)
+    const = None if constant_disturbance is None else np.asarray(constant_disturbance, dtype=float)
+
+    def run(keep):
+        return _run_chunks(path, the_plant, noise, const, stats, geom, n, Ts, rho_limit, progress, keep)
+
     started = time.perf_counter()
-    try:
-        for a in range(0, n, chunk):
-            b = min(a + chunk, n)
-            t = np.arange(a, b) * Ts
-            mu_r, dmu_r, ddmu_r = path(t)
-            n_mu, n_dmu, dist = noise_src.chunk(a, b)
-            if const is not None:
-                dist = dist + const
-            res = the_plant.advance(
-                np.concatenate([mu_r, dmu_r, ddmu_r], axis=1), np.concatenate([n_mu, n_dmu], axis=1), dist
-            )
-            m = len(res.mu)
-            t, mu_r = t[:m], mu_r[:m]
-            if s0 is None and m:
-                s0 = res.s[0]
-            act = the_plant.joint_actuated
-            hit = guard(res.mu, geom, res.s if act else None, s0 if act else None, res.rho if act else None, rho_limit)
-            if hit is not None:
-                k, leg, cause, value = hit
-                stop = GuardStop(float(t[k]), leg, cause, value)
-                m = k
-            piece = (t[:m], mu_r[:m], res.mu[:m], res.dmu[:m], res.tau[:m], res.eta[:m], res.rho[:m], res.s[:m])
-            stats.update(piece[0], piece[1], piece[2], piece[6], piece[7])
-            if sink is None:  # keep
-                parts.append(piece)
-            elif m:
-                sink.write(table_columns(piece[0], piece[1], piece[2], piece[4], piece[5], piece[6], piece[7]))
-            if progress:
-                progress(a + m, n)
-            if stop is not None or res.stopped is not None:
-                if stop is None:  # the plant stopped itself where the guard sees nothing: say so
-                    stop = GuardStop(float(t[m - 1]) if m else a * Ts, 0, "the plant stopped", math.nan)
-                break
-        ok = True
-    finally:
-        if sink is not None:
-            sink.close(ok)
-    seconds = time.perf_counter() - started
+    parts: list = []
+    if out is None:
+        stop, plant_info = run(parts.append)
+    else:
+        with staged(out) as tmp, open(tmp, "w") as f:
+            stop, plant_info = run(_csv_writer(f))
     info = {
         "estimate_scale": estimate_scale,
         "payload": payload,
@@ -297,26 +198,124 @@ def simulate(
         "disturbances": disturbances,
         "gains": gains,
         "Ts": Ts,
+        **(plant_info or {}),
     }
-    info.update(getattr(res, "info", None) or {})
-    arrays = {}
-    if keep:
-        names = ("t", "mu_r", "mu", "dmu", "tau", "eta", "rho", "s")
-        arrays = {
-            nm: np.concatenate([p[i] for p in parts]) if parts else np.empty((0,) if i in (0, 7) else (0, 6))
-            for i, nm in enumerate(names)
-        }
     return SimulationResult(
         stats,
         controller,
         getattr(path, "name", "path"),
         plant,
         stop=stop,
-        seconds=seconds,
+        seconds=time.perf_counter() - started,
         info=info,
-        csv=None if keep else str(out),
-        **arrays,
+        csv=None if out is None else str(out),
+        **(_series(parts) if out is None else {}),
     )
+
+
+def _checked_steps(path, controller, duration, Ts, mujoco_loop, law, streamed) -> int:
+    """The run's number of control steps, after the checks that need no model (ValueError if one fails)."""
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
+    from .mujoco_plant import LOOPS
+
+    if mujoco_loop not in LOOPS:
+        raise ValueError(f"mujoco_loop must be one of {', '.join(LOOPS)}, got {mujoco_loop!r}")
+    if not (math.isfinite(Ts) and 1e-6 <= Ts <= 0.1):
+        raise ValueError(f"Ts must be a control period within [1 us, 100 ms], got {Ts}")
+    duration = path.duration if duration is None else duration
+    if not (math.isfinite(duration) and duration >= Ts):
+        raise ValueError(f"duration must be at least one control period ({Ts:g} s), got {duration}")
+    n = int(round(duration / Ts))
+    if not streamed and n * BYTES_PER_STEP > memory_budget():
+        raise ValueError(
+            f"a run of {duration:g} s ({n} steps) needs {n * BYTES_PER_STEP / 2**30:.1f} GiB in "
+            f"memory, more than half of what is available ({memory_budget() / 2**30:.1f} GiB); "
+            "stream it to disk instead (--out DIR, or out= a CSV file)"
+        )
+    if law is not None:
+        # An exported law carries its own controller and period: running it at another would be another law.
+        theirs = getattr(law, "controller", controller)
+        if theirs != controller:
+            raise ValueError(f"the external law is the {theirs} law, but the run asks for {controller}")
+        if not math.isclose(getattr(law, "Ts", Ts), Ts, rel_tol=1e-12):
+            raise ValueError(f"the external law was built for Ts = {law.Ts:g} s, but the run steps at Ts = {Ts:g} s")
+    return n
+
+
+def _start_pose(path, geom: Geometry, limits: ReachLimits) -> np.ndarray:
+    """mu_r(0), or ReachError (leg, limit, value, bound) when the design cannot take it."""
+    mu0 = path(np.zeros(1))[0][0]
+    start_hit = guard(mu0[None], geom)
+    if start_hit is not None or not np.all(np.isfinite(mu0)):
+        report = kin.check_pose(mu0, geom, limits) if np.all(np.isfinite(mu0)) else None
+        if report is None or not report.violations:
+            raise ValueError(f"the path's start pose is not physical: {start_hit[2] if start_hit else mu0}")
+        raise kin.ReachError(report.violations, mu0, prefix="the path's start pose mu_r(0): ")
+    return mu0
+
+
+def _run_chunks(path, plant, noise, const, stats, geom, n, Ts, rho_limit, progress, keep):
+    """Advance the plant chunk by chunk until n steps or a stop; each chunk's records go to ``keep``.
+
+    Returns the stop (a GuardStop, or None) and the plant's last info.
+    """
+    stop, info = None, None
+    act = plant.joint_actuated
+    s0 = None
+    for a in range(0, n, plant.chunk):
+        b = min(a + plant.chunk, n)
+        t = np.arange(a, b) * Ts
+        mu_r, dmu_r, ddmu_r = path(t)
+        n_mu, n_dmu, dist = noise.chunk(a, b)
+        if const is not None:
+            dist = dist + const
+        res = plant.advance(np.concatenate([mu_r, dmu_r, ddmu_r], axis=1), np.concatenate([n_mu, n_dmu], axis=1), dist)
+        info = res.info
+        m = len(res.mu)
+        if s0 is None and m:
+            s0 = res.s[0]
+        hit = guard(res.mu, geom, res.s if act else None, s0 if act else None, res.rho if act else None, rho_limit)
+        if hit is not None:
+            k, leg, cause, value = hit
+            stop = GuardStop(float(t[k]), leg, cause, value)
+            m = k
+        piece = (t[:m], mu_r[:m], res.mu[:m], res.dmu[:m], res.tau[:m], res.eta[:m], res.rho[:m], res.s[:m])
+        stats.update(piece[0], piece[1], piece[2], piece[6], piece[7])
+        keep(piece)
+        if progress:
+            progress(a + m, n)
+        if stop is not None or res.stopped is not None:
+            if stop is None:  # the plant stopped itself where the guard sees nothing: say so
+                stop = GuardStop(float(t[m - 1]) if m else a * Ts, 0, "the plant stopped", math.nan)
+            break
+    return stop, info
+
+
+SERIES = ("t", "mu_r", "mu", "dmu", "tau", "eta", "rho", "s")
+
+
+def _series(parts: list) -> dict:
+    """The kept chunks' records, joined into one array per series."""
+    return {
+        nm: np.concatenate([p[i] for p in parts]) if parts else np.empty((0,) if i in (0, 7) else (0, 6))
+        for i, nm in enumerate(SERIES)
+    }
+
+
+def _csv_writer(f):
+    """A ``keep`` that appends each non-empty chunk's rows to the open CSV file f, the header first."""
+    import pandas as pd
+
+    header = [True]
+
+    def write(piece) -> None:
+        if len(piece[0]):
+            t, mu_r, mu, _, tau, eta, rho, s = piece
+            pd.DataFrame(table_columns(t, mu_r, mu, tau, eta, rho, s)).to_csv(f, index=False, header=header[0])
+            header[0] = False
+
+    return write
 
 
 __all__ = ["simulate", "guard", "PLANTS", "memory_budget"]

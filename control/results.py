@@ -35,13 +35,18 @@ class GuardStop:
         return f"stopped at t = {self.time:.3f} s: {where}: {self.limit}{value}"
 
     def as_dict(self) -> dict:
-        return {
+        out = {
             "time": self.time,
             "leg": self.leg or None,
             "limit": self.limit,
             "value": self.value if math.isfinite(self.value) else None,
             "message": str(self),
         }
+        if not self.leg:
+            out["leg_null_reason"] = kin.PLATFORM_LIMIT
+        if out["value"] is None:
+            out["value_null_reason"] = "the limit has no finite value here"
+        return out
 
 
 @dataclass
@@ -189,6 +194,8 @@ class SimulationResult:
             "path": self.path,
             "plant": self.plant,
         }
+        if self.stop is None:
+            out["stop_null_reason"] = "nothing stopped the run: it ran its whole duration"
         if self.kappa_rms_mm is None:
             out["kappa_rms_mm_null_reason"] = out["phi_rms_deg_null_reason"] = (
                 "the run has only its first sample, where the error is zero by construction"

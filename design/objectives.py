@@ -161,6 +161,23 @@ class EffortTerms:
         F = np.stack(cols, axis=1) if cols else np.zeros((pop, 0))
         return F, (np.stack(G, axis=1) if G else np.zeros((pop, 0)))
 
+    def describe(self, x=None) -> dict:
+        """The effort bounds and what shapes the efforts; with a design x, its exact peaks along the
+        task and which bounds are active (a peak within PEAK_RTOL of its bound)."""
+        bounds = (("max_torque_Nm", self.max_torque), ("max_force_N", self.max_force))
+        out: dict = {
+            **{k: v for k, v in bounds if v is not None},  # a bound not given is left out, not null
+            "payload_kg": self.payload,
+            "friction": self.friction is not None,
+            "Ts": self.Ts,
+        }
+        if x is not None and self.needs_efforts:
+            torque, force, _ = self.exact(x)
+            out["peak_torque_Nm"], out["peak_force_N"] = float(torque[0]), float(force[0])
+            pairs = (("max_torque", torque[0], self.max_torque), ("max_force", force[0], self.max_force))
+            out["active"] = [n for n, peak, bound in pairs if bound is not None and peak >= bound * (1 - PEAK_RTOL)]
+        return out
+
     def exact(self, X):
         """Exact efforts of designs X over every sample: (peak torque, peak force, Efforts)."""
         return self._peaks(np.atleast_2d(X), np.arange(len(self.samples)))

@@ -300,6 +300,7 @@ def polish(problem: SizingProblem, x0: np.ndarray, safety: float = 1e-12, caps=N
 
     def cons(x, tighten=0.0):
         """Every constraint, >= 0 where met; ``tighten`` asks SLSQP for a little more than is needed."""
+        problem.evaluations += 1  # one design on the active set, as a GA evaluation: the budget counts it
         batch = GeometryBatch.from_x(x[None], problem.delta, problem.psi)
         m = kin.margins(problem.poses, batch, problem.limits)
         parts = [np.ravel(m[k][0]) / _SCALE[kin.MARGIN_KEYS[k]] - safety for k in kin.MARGIN_KEYS]
@@ -379,6 +380,7 @@ class SizingResult:
     bounds: np.ndarray = field(default_factory=lambda: EQ32.copy())
     max_orientation_scale: float | None = None
     poses_scanned: int = 0  # the size of the active set at the end
+    efforts: dict | None = None  # the effort bounds met, and the design's exact peaks (EffortTerms.describe)
 
     def as_dict(self) -> dict:
         out = {
@@ -402,6 +404,8 @@ class SizingResult:
             out["certificate"] = self.report.as_dict()
         if self.max_orientation_scale is not None:
             out["max_orientation_scale"] = self.max_orientation_scale
+        if self.efforts is not None:
+            out["efforts"] = self.efforts
         return out
 
     def design_file(self, inertia=None):
@@ -414,7 +418,7 @@ class SizingResult:
             self.geometry,
             self.limits,
             inertia,
-            None if self.task is None else self.task.describe(),
+            None if self.task is None else self.task.describe() | ({"efforts": self.efforts} if self.efforts else {}),
             None if self.report is None else self.report.as_dict(),
             provenance(self.method, self.seed, self.evaluations),
         )
@@ -615,6 +619,7 @@ def optimize(
         limits,
         problem.bounds,
         poses_scanned=len(problem.poses),
+        efforts=None if efforts is None else efforts.describe(x if feasible else None),
     )
 
 

@@ -34,7 +34,13 @@ class Worst:
     time: float | None = None
 
     def as_dict(self) -> dict:
-        return {"margin": float(self.margin), "pose": [float(v) for v in self.pose], "leg": self.leg, "time": self.time}
+        """margin and pose; leg for a leg's limit, time along a path (left out where they do not apply)."""
+        out: dict = {"margin": float(self.margin), "pose": [float(v) for v in self.pose]}
+        if self.leg is not None:
+            out["leg"] = self.leg
+        if self.time is not None:
+            out["time"] = self.time
+        return out
 
 
 @dataclass(frozen=True)

@@ -142,6 +142,7 @@ for name in ("paper-W1", "paper-W3"):
 # %%
 w1 = optimize(box)
 g1 = w1.geometry
+assert g1 is not None and w1.report is not None  # None only when no design is feasible
 print(f"W1 design: r = {g1.r:.5f} m, l = {g1.l:.5f} m, d_max = {g1.d_max:.5f} m")
 print(f"W1 size r + l + d_max = {g1.size:.5f} m")
 print(f"W1 design certified: {w1.certified} ({w1.message})")
@@ -212,6 +213,7 @@ print("  crossings at t (s):", np.round(on_w3.crossings, 3))
 limits = ReachLimits(stroke_reserve=0.01)
 sized = optimize(PathTask(polygon), limits=limits)
 geom = sized.geometry
+assert geom is not None and sized.report is not None  # None only when no design is feasible
 s_least = sized.report.worst["singularity"].margin + limits.s_min
 print(f"polygon design: r = {geom.r:.5f} m, l = {geom.l:.5f} m, d_max = {geom.d_max:.5f} m")
 print(f"polygon size r + l + d_max = {geom.size:.5f} m")
@@ -250,6 +252,7 @@ print(f"casadi plant: kappa_rms = {run.kappa_rms_mm:.5f} mm, phi_rms = {run.phi_
 print("peak |rho| per joint (N m x 3, N x 3):", run.peak_rho)
 
 # %%
+assert run.mu_r is not None and run.mu is not None  # None only for a run streamed to a file (out=)
 fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
 a.plot(run.mu_r[:, 0] * 1e3, run.mu_r[:, 1] * 1e3, "k--", lw=1, label="reference")
 a.plot(run.mu[:, 0] * 1e3, run.mu[:, 1] * 1e3, lw=1, label="PC, casadi plant")
@@ -270,6 +273,8 @@ plt.show()
 
 # %%
 mj = simulate(polygon, "pc", geom, plant="mujoco", disturbances=Disturbances.off())
+assert mj.mu is not None  # None only for a run streamed to a file (out=)
+assert mj.kappa_rms_mm is not None and run.kappa_rms_mm is not None  # None only for a one-sample run
 dp = np.linalg.norm(mj.mu[:, :3] - run.mu[:, :3], axis=1)  # m, sample by sample
 violation = mj.info["max_constraint_violation_m"]
 print(f"mujoco plant: completed {mj.completed}, crossings {mj.singular_crossings}")

@@ -43,11 +43,12 @@ from pathlib import Path
 
 import casadi as ca
 
+from rprs.runtime import memo, say_once
+
 CFLAGS = ["-O2", "-fPIC", "-shared"]
 _loaded: dict[str, list[ca.Function]] = {}  # key -> loaded Functions, this process
 _files: dict[str, tuple[Path, str]] = {}  # key -> (library file, source key), this process (to ship to workers)
 _shipped: dict[str, Path] = {}  # source key -> a library installed from another process (install_library_files)
-_said: set = set()
 _private: Path | None = None
 
 # Compile times of this process, name -> (seconds, from cache), for the benchmarks.
@@ -58,9 +59,7 @@ COMPILES = {"count": 0}
 
 def notice(key, message: str) -> None:
     """One line on stderr, once per process and key: what the cache did and why."""
-    if key not in _said:
-        _said.add(key)
-        print(f"rprs: {message}", file=sys.stderr, flush=True)
+    say_once(("codegen", key), message)
 
 
 def _no_compile() -> bool:
@@ -121,18 +120,14 @@ def compiler() -> str | None:
     return None
 
 
-_versions: dict[str, str] = {}
-
-
+@memo
 def compiler_version(cc: str) -> str:
     """The first line of ``cc --version``, once per process."""
-    if cc not in _versions:
-        try:
-            out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
-            _versions[cc] = out.splitlines()[0] if out else "unknown"
-        except (OSError, subprocess.SubprocessError):
-            _versions[cc] = "unknown"
-    return _versions[cc]
+    try:
+        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.splitlines()[0] if out else "unknown"
 
 
 def _fallback(functions, key, reason):

@@ -7,8 +7,10 @@ Layout (``"format": "rprs-design/1"``)::
       "geometry": {"r": m, "l": m, "d_max": m, "delta": m, "psi": [rad, rad, rad], "R": m or null},
       "limits": {"phi_min": rad, "phi_max": rad, "rho_min": m, "s_min": 1},
       "inertia": {"m_a": kg, ..., "I_pz": kg m^2} or null,
-      "certified_for": {"kind": "box" | "path" | "poses" | "union", ...} or null,
-      "certificate": {"feasible": bool, "worst": {limit: {"margin", "pose", "leg", "time"}},
+      "certified_for": {"kind": "box" | "path" | "poses" | "union", ...,
+                        "efforts"?: {"max_torque_Nm"?, "max_force_N"?, "payload_kg", "friction", "Ts",
+                                     "peak_torque_Nm", "peak_force_N", "active": [bound]}} or null,
+      "certificate": {"feasible": bool, "worst": {limit: {"margin", "pose", "leg"?, "time"?}},
                       "crossings": [s], "evaluations": n} or null,
       "provenance": {"toolkit": "rprs X.Y.Z", "method": ..., "seed": ..., "evaluations": ..., "date": ISO 8601}
     }
@@ -31,6 +33,7 @@ from rprs.jsonout import dumps, loads_strict
 from .params import INERTIA_FIELDS, Geometry, Inertia, ReachLimits
 
 FORMAT = "rprs-design/1"
+FIELDS = ("format", "geometry", "limits", "inertia", "certified_for", "certificate", "provenance")
 
 
 class DesignFileError(ValueError):
@@ -84,9 +87,16 @@ class DesignFile:
     def from_dict(d, where: str = "design file") -> DesignFile:
         if not isinstance(d, dict):
             raise DesignFileError(f"{where}: expected a JSON object at the top")
-        fmt = d.get("format")
+        if "format" not in d:
+            raise DesignFileError(f"{where}: field 'format' is missing; this toolkit reads {FORMAT!r}")
+        fmt = d["format"]
         if fmt != FORMAT:
             raise DesignFileError(f"{where}: field 'format' is {fmt!r}; this toolkit reads {FORMAT!r}")
+        unknown = sorted(set(d) - set(FIELDS))
+        if unknown:
+            raise DesignFileError(
+                f"{where}: unknown field(s) {', '.join(map(repr, unknown))}; a {FORMAT} file has {', '.join(FIELDS)}"
+            )
         g = _section(d, "geometry", where, required=True)
         geometry = _build(
             Geometry,

@@ -34,7 +34,7 @@ import numpy as np
 from rprs.runtime import memo
 
 from . import codegen
-from .kinematics import ik_expr, joint_points, omega_body, rotation_sx
+from .kinematics import _require_defined, ik_expr, joint_points, omega_body, rotation_sx
 from .params import GEOMETRY_FIELDS, INERTIA_FIELDS, PSI, Friction, G, Geometry, Inertia
 
 FORMULATIONS = ("lagrange", "newton-euler", "leg-space")
@@ -315,6 +315,13 @@ class Model:
         mass_matrix, gravity, coriolis, coriolis_dmu, friction, forward_dynamics,
         inverse_dynamics, joint_efforts), each also an attribute: ``m.mass_matrix(mu, p)``
     library : the geometry-parametric Library they call
+
+    Notes
+    -----
+    The Functions are CasADi's, for numeric and symbolic arguments alike, so they do not check
+    their poses: where a link cannot reach or a spherical joint is on the axis they return NaN,
+    and at the forward singularity (s = 0) ``joint_efforts`` is unbounded. Pass numeric poses
+    through ``m.require_defined(mu)`` first: it raises ReachError, naming the leg and the limit.
     """
 
     def __init__(self, geom: Geometry, formulation: str = DEFAULT_FORMULATION, compiled: bool = True):
@@ -333,6 +340,15 @@ class Model:
             return self.__dict__["functions"][name]
         except KeyError:
             raise AttributeError(name) from None
+
+    def require_defined(self, mu) -> np.ndarray:
+        """mu (one pose, or N x 6) as floats, where every Function of this Model is defined.
+
+        Raises ReachError, naming the pose, the leg and the limit, where a link cannot reach or a
+        spherical joint is on the axis (the Functions would return NaN there).
+        """
+        _require_defined(mu, self.geometry, "the model")
+        return np.asarray(mu, dtype=float)
 
     def rk4(self, h: float, steps: int, hold_gravity: bool = False) -> ca.Function:
         """Open-loop RK4 over ``steps`` steps of ``h`` s, as one Function.

@@ -504,6 +504,9 @@ def ik_points(mu, geom: Geometry) -> np.ndarray:
 # ----------------------------------------------------------------------------- reach limits
 
 
+PLATFORM_LIMIT = "a limit of the whole platform (the forward singularity), not of one leg"
+
+
 @dataclass(frozen=True)
 class Violation:
     """One broken limit: which leg (None for the whole platform), which limit, value and bound."""
@@ -528,7 +531,7 @@ class Violation:
         return "min" if self.value < self.bound else "max"
 
     def as_dict(self) -> dict:
-        return {
+        out = {
             "leg": self.leg,
             "limit": self.limit,
             "quantity": self.quantity,
@@ -537,6 +540,9 @@ class Violation:
             "unit": "rad" if self.unit == "deg" else self.unit,
             "message": str(self),
         }
+        if self.leg is None:
+            out["leg_null_reason"] = PLATFORM_LIMIT
+        return out
 
 
 def _fmt(value: float, unit: str) -> str:

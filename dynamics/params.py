@@ -21,6 +21,10 @@ PSI = (0.0, 2 * math.pi / 3, 4 * math.pi / 3)
 # No length of a design may exceed this: far beyond any bench-top 3-RPRS, and it keeps a
 # typo (1e308) from being "certified".
 MAX_LENGTH = 10.0  # m
+# The same for the load and for the controller's belief: a payload of a tonne, and an estimate ten
+# times the truth, are far beyond this robot; past them the numbers are overflow, not physics.
+MAX_PAYLOAD = 1000.0  # kg
+MAX_ESTIMATE_SCALE = 10.0
 
 # The geometry vector that the compiled model takes, in this order.
 GEOMETRY_FIELDS = ("r", "l", "d_max", "delta", "R")
@@ -209,13 +213,16 @@ class Inertia:
 
     def scaled(self, k: float) -> Inertia:
         """The controller's belief: every mass and inertia times k, and no payload."""
-        if not (math.isfinite(k) and k > 0):
-            raise ValueError(f"estimate scale must be positive, got {k}")
+        if not (math.isfinite(k) and 0 < k <= MAX_ESTIMATE_SCALE):
+            raise ValueError(f"estimate scale must be within (0, {MAX_ESTIMATE_SCALE:g}], got {k}")
         values = {f: getattr(self, f) * k for f in INERTIA_FIELDS}
         values["payload"] = 0.0
         return Inertia(**values)
 
     def with_payload(self, kg: float) -> Inertia:
+        """The same bodies carrying kg at P (within [0, MAX_PAYLOAD])."""
+        if not (math.isfinite(kg) and 0 <= kg <= MAX_PAYLOAD):
+            raise ValueError(f"payload must be a mass in kg within [0, {MAX_PAYLOAD:g}], got {kg}")
         return dataclasses.replace(self, payload=kg)
 
     def as_dict(self) -> dict:
@@ -330,6 +337,8 @@ __all__ = [
     "G",
     "PSI",
     "MAX_LENGTH",
+    "MAX_PAYLOAD",
+    "MAX_ESTIMATE_SCALE",
     "GEOMETRY_FIELDS",
     "Geometry",
     "GeometryBatch",

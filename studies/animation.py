@@ -100,6 +100,7 @@ def main(out_dir="results", budget="full", path_name="polygon", renderer="auto")
     P = path(path_name, 0.1, 0.2 if path_name == "circle" else 1.0)
     duration = 10.0 if budget == "quick" else P.duration
     run = simulate(P, "pc", geom, duration=duration, disturbances=Disturbances.off())
+    assert run.mu is not None and run.t is not None  # kept in memory: the run is not streamed
     every = max(1, len(run.mu) // (20 if budget == "quick" else 120))
     poses = run.mu[::every]
     frames, how = render(geom, poses, renderer)

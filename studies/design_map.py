@@ -231,7 +231,9 @@ def _findings(df: pd.DataFrame) -> list[str]:
         out.append(
             f"- The singular designs need a median peak rotary effort {ratio:.3g} times the certified "
             f"designs' median ({sing.peak_torque_Nm.median():.3g} against {cert.peak_torque_Nm.median():.3g} "
-            "N m): the joints of a real machine could not hold the platform there."
+            "N m): the joints of a real machine could not hold the platform there. Their kappa_rms is the "
+            "task-space plant's, which the singularity does not stop; a joint-driven machine (the MuJoCo "
+            "plant) stops at the first crossing, so it is the model's figure, not a machine's."
         )
     stopped = df[~df.completed]
     line = f"- {len(df) - len(stopped)} of {len(df)} runs completed."

@@ -24,6 +24,7 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -31,7 +32,7 @@ import pandas as pd
 from rprs.cli.optimize import PATH_RESERVE
 from rprs.control import Disturbances, RunSpec, run_batch
 from rprs.design import PathTask, optimize
-from rprs.design.pareto import pareto
+from rprs.design.pareto import ParetoResult, pareto
 from rprs.dynamics.effort import TaskSamples, efforts
 from rprs.dynamics.params import DESIGNS, Geometry, ReachLimits
 from rprs.dynamics.paths import Circle, Polygon
@@ -45,7 +46,8 @@ SEED = 1
 CIRCLE_SCALE = 0.2  # SPEC's validation circle (section 6); studies.task_design sizes for the same one
 OBJECTIVES = ("size", "torque", "force")
 LABEL = {"size": "r + l + d_max (m)", "torque": "peak rotary effort (N m)", "force": "peak prismatic effort (N)"}
-BUDGETS = {  # NSGA-II population and generations, the single-objective GA's, closed-loop run length
+# NSGA-II population and generations, the single-objective GA's, closed-loop run length
+BUDGETS: dict[str, dict[str, Any]] = {
     "full": {"pop": 52, "generations": 120, "ga_pop": 50, "ga_generations": 300, "duration": None},
     "quick": {"pop": 12, "generations": 15, "ga_pop": 30, "ga_generations": 80, "duration": 10.0},
 }
@@ -88,7 +90,7 @@ def design_row(path_name, role, geom: Geometry, torque, force, report, certified
     }
 
 
-def study_path(name: str, path, b: dict, ex) -> tuple[pd.DataFrame, object, dict]:
+def study_path(name: str, path, b: dict, ex) -> tuple[pd.DataFrame, ParetoResult, dict]:
     """The front of one path, with paper-W3 and the smallest certified design beside it."""
     task = PathTask(path)
     t0 = time.perf_counter()
@@ -114,6 +116,7 @@ def study_path(name: str, path, b: dict, ex) -> tuple[pd.DataFrame, object, dict
     samples = TaskSamples.from_path(path)
     refs = {"paper-W3": W3}
     if single.certified:
+        assert single.geometry is not None  # certified
         refs["smallest certified"] = single.geometry
     eff = {k: efforts(samples, g) for k, g in refs.items()}  # every 1 ms sample, as the front's
     F = np.array([[p.objectives[n] for n in OBJECTIVES] for p in res.front])

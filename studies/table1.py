@@ -161,8 +161,8 @@ def main(out_dir="results", budget="full", scheduler=None) -> list[Path]:
         o = ours.get(ws)
         mine = "no certified design" if o is None else f"{o['r_m']:.3f} / {o['l_m']:.3f} / {o['d_max_m']:.3f}"
         print(f"  {ws}: ours {mine}   paper {p.r:.3f} / {p.l:.3f} / {p.d_max:.3f}")
-    for p in paths:
-        print(f"wrote {p}")
+    for written in paths:
+        print(f"wrote {written}")
     return paths
 
 

@@ -96,7 +96,7 @@ def improvements(df: pd.DataFrame, mode: str) -> list[str]:
         paper = ""
         if path == "circle":
             paper = f" (the paper: {PAPER_IMPROVEMENT['ctc']} % and {PAPER_IMPROVEMENT['pcwo']} %)"
-        order = " < ".join(c.upper() for c in sorted(CONTROLLERS, key=k.get))
+        order = " < ".join(c.upper() for c in sorted(CONTROLLERS, key=k.__getitem__))
         out.append(
             f"- {path}: PC improves on CTC by {ours['ctc']:.0f} % and on PCWO by {ours['pcwo']:.0f} % in "
             f"kappa_rms{paper}; ordered by kappa_rms: {order}"

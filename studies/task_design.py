@@ -247,6 +247,7 @@ def union_design(b: dict, ex, scale: float):
     res = optimize(UnionTask(tuple(paths.values())), relax=False, **opts)
     if not res.certified:
         raise RuntimeError(f"no certified design for the polygon and the circle x{scale:g}: {res.message}")
+    assert res.geometry is not None  # certified
     alone = {name: optimize(task, relax=False, **opts) for name, task in paths.items()}
     per_path = {name: task.certify(res.geometry, LIMITS) for name, task in paths.items()}
     return res, alone, per_path, paths

@@ -119,7 +119,8 @@ def _ref_pose_from_points(C, geom):
 
 def reference_fk_all(q, geom):
     """(poses, modes as dicts) of every assembly mode, by the former scalar search."""
-    poses, modes = [], []
+    poses: list[np.ndarray] = []
+    modes = []
     for phis in (p for pivot in range(3) for p in _ref_roots(q, geom, pivot)):
         C = np.stack([_ref_leg_points(p, q[i], q[3 + i], geom) for i, p in enumerate(phis)])
         lean = tuple(int(v) for v in np.where(np.cos(phis) >= 0, 1, -1))

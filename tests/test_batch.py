@@ -11,7 +11,7 @@ class SubmitOnly(Executor):
     """The smallest executor there is: submit, run at once, nothing else (no map, no private fields)."""
 
     def submit(self, fn, /, *args, **kwargs):
-        f = Future()
+        f: Future = Future()
         f.set_result(fn(*args, **kwargs))
         return f
 

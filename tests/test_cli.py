@@ -83,6 +83,12 @@ def test_fk_round_trip_in_degrees_and_every_mode():
         (("simulate", "--path", "circle", "--controller", "pc", "--out", ""), "empty string"),
         (("optimize", "--workspace", "W1", "--scheduler", "udp://nowhere"), "tcp://HOST:PORT"),
         (("effort", "--path", "polygon", "--omega", "0.3"), "shapes the circle"),
+        (("simulate", "--path", "polygon", "--controller", "pc", "--payload", "1001"), "largest payload, 1000 kg"),
+        (("model", *POSE, "--payload", "1e308"), "largest payload"),
+        (("effort", "--path", "polygon", "--design", "vp", "--payload", "1e308"), "largest payload"),
+        (("simulate", "--path", "polygon", "--controller", "pc", "--estimate-scale", "1e308"), "largest estimate"),
+        (("export-controller", "--controller", "pc", "--out", "c", "--estimate-scale", "11"), "largest estimate"),
+        (("export", "--out", "/proc/x.xml"), "cannot write"),
     ],
 )
 def test_bad_input_exits_2_with_what_to_change(args, says, tmp_path):
@@ -91,6 +97,23 @@ def test_bad_input_exits_2_with_what_to_change(args, says, tmp_path):
     assert r.returncode == 2, r.stderr
     assert says in r.stderr and "Traceback" not in r.stderr
     assert len(errors(r)) == 1, r.stderr
+    assert not (tmp_path / "c").exists()  # refused before anything was written
+
+
+@pytest.mark.parametrize(
+    "args, code",
+    [
+        (("ik", "--pose", "0", "0"), 2),
+        (("export", "--out", "/proc/x.xml"), 2),
+        (("simulate", "--path", "polygon", "--controller", "pc", "--payload", "-1"), 2),
+        (("optimize",), 2),
+    ],
+)
+def test_usage_errors_with_json_print_a_strict_json_error(args, code):
+    r = rprs(*args, "--json")
+    assert r.returncode == code
+    out = strict_json(r.stdout)
+    assert out["ok"] is False and out["exit"] == code and out["error"] == errors(r)[0]
 
 
 def test_out_that_is_an_existing_file_is_refused_before_the_run(tmp_path):
@@ -161,7 +184,15 @@ def test_failure_paths_print_strict_json_with_reasons(args, tmp_path):
     out = strict_json(r.stdout)  # raises on NaN or Infinity
     for key, value in out.items():
         if value is None and not key.endswith("_reason"):
-            assert f"{key}_null_reason" in out or key in ("stop", "sample_period_s"), key
+            assert f"{key}_null_reason" in out, key
+
+
+def test_effort_on_untimed_poses_has_no_times_and_says_why(tmp_path):
+    poses = tmp_path / "poses.csv"
+    poses.write_text("X,Y,Z,ALPHA,BETA,GAMMA\n0,0,0.2,0,0,0\n0.01,0,0.22,0,0,0\n")
+    out = strict_json(rprs("effort", "--poses", poses, "--design", "vp", "--json").stdout)
+    assert out["peak_time"] is None and out["sample_period_s"] is None
+    assert "no time" in out["peak_time_null_reason"] and out["samples"] == 2
 
 
 def test_ik_at_an_undefined_pose_gives_null_and_why():
@@ -258,6 +289,12 @@ def test_optimize_orientation_sets(tmp_path):
     assert a["certified"] and b["certified"] and c["certified"]
     assert len(a["task"]["orientations_rad"]) == 2 and len(b["task"]["orientations_rad"]) == 3
     assert a["objective"] > c["objective"] and b["objective"] > c["objective"]  # more orientations, a bigger robot
+    d = strict_json(rprs("optimize", "--workspace", "W1", "--tilt", "3", "--json", "--quiet").stdout)
+    assert d["certified"] and len(d["task"]["orientations_rad"]) == 9  # the identity and 8 tilts of 3 deg
+    tilts = np.degrees(np.array(d["task"]["orientations_rad"]))
+    assert np.allclose(tilts[:, 0], 0) and np.allclose(np.hypot(tilts[1:, 1], tilts[1:, 2]), 3)
+    assert d["objective"] > a["objective"]
+    assert d["objective"] == pytest.approx(1.077151, abs=1e-6)  # the README's figure
     empty = tmp_path / "empty.txt"
     empty.write_text("")
     r = rprs("optimize", "--workspace", "W1", "--orientations", empty)
@@ -307,5 +344,6 @@ def test_a_numerical_blow_up_is_named_as_such():
     from rprs.control import Circle, Disturbances, Gains, simulate
 
     r = simulate(Circle(), "pc", duration=2.0, gains=Gains(K=1e6, Lam=1e4), disturbances=Disturbances.off())
+    assert r.stop is not None and r.mu is not None
     assert not r.completed and "numerical blow-up" in r.stop.limit and "IK undefined" not in r.stop.limit
     assert np.all(np.isfinite(r.mu))

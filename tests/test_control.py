@@ -1,6 +1,7 @@
 """Closed-loop control: the pinned Table 4 runs, exact-model tracking, the observer, noise, the guard."""
 
 import math
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -12,7 +13,7 @@ from rprs.control.disturbances import Noise
 from rprs.dynamics import kinematics as kin
 from rprs.dynamics.params import TABLE2, Friction
 
-EXACT = dict(estimate_scale=1.0, friction=Friction.off(), disturbances=Disturbances.off())
+EXACT: dict[str, Any] = dict(estimate_scale=1.0, friction=Friction.off(), disturbances=Disturbances.off())
 
 # SPEC's deterministic mode on paper-W3 (noise and disturbance off, estimate 0.9, friction on):
 # kappa_rms (mm) and phi_rms (deg) of the first version, which regenerated Table 4, to 6 figures.
@@ -76,6 +77,7 @@ def test_the_circle_crosses_first_at_4_4_s_and_the_efforts_peak_there(determinis
 def test_exact_model_tracks_to_a_micrometre(controller):
     # SPEC's singularity-free validation case: design vp, circle orientation x 0.2.
     r = simulate(Circle(orientation_scale=0.2), controller, VP, **EXACT)
+    assert r.t is not None  # kept in memory
     assert r.completed and r.position_error[r.t >= 20].max() < 1e-6
 
 
@@ -86,6 +88,7 @@ def test_near_the_axis_the_residual_error_is_the_zero_order_holds():
     peaks = []
     for Ts in (1e-3, 5e-4):
         r = simulate(Circle(), "ctc", W3, duration=55.0, Ts=Ts, **EXACT)
+        assert r.t is not None  # kept in memory
         peaks.append(r.position_error[r.t >= 40].max())
     assert 1.8 < peaks[0] / peaks[1] < 2.2
 
@@ -94,6 +97,7 @@ def test_observer_converges_to_a_constant_disturbance(compiled):
     tau_d = np.array([1.0, -0.5, 0.8, 0.01, -0.01, 0.02])
     hold = Sampled.constant([0.0, 0.0, 0.2, 0.0, 0.0, 0.0], 40.0)
     r = simulate(hold, "pc", W3, constant_disturbance=tau_d, **EXACT)
+    assert r.eta is not None and r.mu is not None  # kept in memory
     assert r.position_error[-1] < 1e-9
     assert np.abs(r.eta[-1] - r.eta[-5000]).max() < 1e-9  # settled over the last 5 s
     M = np.array(compiled.mass_matrix(r.mu[-1], TABLE2.vector()))
@@ -104,6 +108,7 @@ def test_a_seed_is_the_same_run_and_another_seed_is_not():
     c = simulate(Circle(), "pc", duration=10.0, seed=4)
     d = simulate(Circle(), "pc", duration=10.0, seed=4)
     e = simulate(Circle(), "pc", duration=10.0, seed=5)
+    assert c.mu is not None and d.mu is not None and e.mu is not None  # kept in memory
     assert np.array_equal(c.mu, d.mu) and not np.array_equal(c.mu, e.mu)
 
 
@@ -146,6 +151,7 @@ def test_a_run_streamed_to_a_file_has_the_same_numbers(tmp_path):
     mem = simulate(Circle(), "pc", duration=3.5, seed=2)
     f = tmp_path / "run.csv"
     streamed = simulate(Circle(), "pc", duration=3.5, seed=2, out=f)
+    assert mem.mu is not None  # kept in memory
     assert streamed.mu is None and streamed.csv == str(f)
     assert streamed.summary() | {"seconds": 0, "csv": None} == mem.summary() | {"seconds": 0, "csv": None}
     df = pd.read_csv(f)
@@ -156,6 +162,7 @@ def test_a_run_streamed_to_a_file_has_the_same_numbers(tmp_path):
 
 def test_to_pandas_and_to_csv(tmp_path):
     r = simulate(Polygon(), "pc", VP, duration=1.0, disturbances=Disturbances.off())
+    assert r.mu is not None and r.rho is not None and r.s is not None  # kept in memory
     df = r.to_pandas()
     assert len(df) == r.steps == 1000 and list(df.columns[:3]) == ["t", "x_ref", "x"]
     assert np.array_equal(df["x"].to_numpy(), r.mu[:, 0]) and np.array_equal(df["rho_d2"].to_numpy(), r.rho[:, 4])
@@ -183,6 +190,7 @@ def _push_out(amplitude):
 def test_guard_stops_an_impossible_path_with_leg_and_limit():
     r = simulate(_push_out(0.5), "ctc", disturbances=Disturbances.off())
     assert not r.completed
+    assert r.stop is not None and r.t is not None and r.mu is not None  # stopped; kept in memory
     assert r.stop.leg == 1 and "stroke end stop: d > d_max" in r.stop.limit
     assert len(r.t) == len(r.mu) == r.steps and r.t[-1] < r.stop.time
     assert np.all(np.isfinite(r.mu))

@@ -9,12 +9,15 @@ import json
 import os
 import signal
 import socket
+import threading
+import time
 from concurrent.futures import Executor, Future
+from typing import Any
 
 import numpy as np
 import pytest
 
-from conftest import errors, rprs, study
+from conftest import errors, rprs, strict_json, study
 from rprs.control import Circle, Disturbances, Polygon, RunSpec, run_batch
 from rprs.design import PathTask, optimize
 from rprs.design.objectives import EffortTerms
@@ -37,7 +40,7 @@ class SubmitOnly(Executor):
 
     def submit(self, fn, /, *args, **kwargs):
         self.calls += 1
-        f = Future()
+        f: Future = Future()
         f.set_result(fn(*args, **kwargs))
         return f
 
@@ -73,7 +76,7 @@ SWEEP = [RunSpec("pc", duration=2.0, seed=s) for s in (0, 1)] + [
     RunSpec("ctc", duration=2.0, payload=1.5, disturbances=Disturbances.off()),
     RunSpec("pcwo", Polygon(), duration=2.0, seed=3),
 ]
-GA = {"seed": 3, "pop": 24, "generations": 12}
+GA: dict[str, Any] = {"seed": 3, "pop": 24, "generations": 12}
 
 
 # ----------------------------------------------------------------------------- the contract, without Dask
@@ -161,10 +164,49 @@ def test_an_unreachable_scheduler_exits_2_naming_it(tmp_path):
     address = f"tcp://127.0.0.1:{_free_port()}"  # nothing listens there
     r = rprs("optimize", "--workspace", "W1", "--scheduler", address, "--json", timeout=60)
     assert r.returncode == 2 and address in r.stderr and len(errors(r)) == 1, r.stderr
-    assert r.stdout == ""  # no design: the GA never started
+    assert set(strict_json(r.stdout)) == {"ok", "exit", "error"}  # the error alone: the GA never started
     r = study("sensitivity", "--quick", "--out", tmp_path, "--scheduler", address, timeout=60)
     assert r.returncode == 2 and address in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert not (tmp_path / "sensitivity.csv").exists()
+
+
+@pytest.mark.parametrize("peer", ["silent", "http"])
+def test_a_peer_that_is_no_scheduler_exits_2_within_seconds(peer):
+    # One peer accepts and never answers; the other answers as an HTTP server would. Neither may hang
+    # the command or end it with an internal error (Client's timeout bounds neither read).
+    needs_dask()
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(4)
+    address = f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    stop = threading.Event()
+
+    def serve():
+        server.settimeout(0.2)
+        conns = []
+        while not stop.is_set():
+            try:
+                c, _ = server.accept()
+            except TimeoutError:
+                continue
+            conns.append(c)
+            if peer == "http":
+                c.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n" * 4)
+        for c in conns:
+            c.close()
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        started = time.monotonic()
+        r = rprs("optimize", "--workspace", "W1", "--scheduler", address, "--json", timeout=60)
+        assert time.monotonic() - started < 30
+    finally:
+        stop.set()
+        thread.join()
+        server.close()
+    assert r.returncode == 2 and address in r.stderr and len(errors(r)) == 1, r.stderr
+    assert strict_json(r.stdout)["exit"] == 2
 
 
 def _worker_state():
@@ -220,7 +262,7 @@ def test_a_worker_killed_mid_sweep_costs_only_its_own_tasks(tmp_path):
     needs_dask()
     specs = [RunSpec("pc", duration=30.0, seed=s) for s in range(8)]
     serial = run_batch(specs, workers=1, progress=False)
-    killed = {}
+    killed: dict[str, Any] = {}
     with open_executor("local:2") as ex:
 
         def kill_a_busy_worker(i, outcome):
@@ -234,9 +276,12 @@ def test_a_worker_killed_mid_sweep_costs_only_its_own_tasks(tmp_path):
             os.kill(pid, signal.SIGKILL)
 
         seen = []
-        out = run_batch(
-            specs, executor=ex, progress=False, on_result=lambda i, o: (seen.append(i), kill_a_busy_worker(i, o))
-        )
+
+        def on_result(i, o):
+            seen.append(i)
+            kill_a_busy_worker(i, o)
+
+        out = run_batch(specs, executor=ex, progress=False, on_result=on_result)
         ex.client.wait_for_workers(2, timeout=60)
         pids = set(ex.client.run(os.getpid).values())
         # The scheduler's story of the tasks the dead worker held (running, and queued behind): how often each

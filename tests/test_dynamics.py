@@ -1,6 +1,8 @@
 """Dynamics: independent values, three formulations, the Christoffel C against finite differences of M,
 energy and dissipation, statics through FK, the geometry as an input, inverse dynamics."""
 
+from typing import cast
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -41,7 +43,7 @@ def test_the_formulations_agree_with_the_lagrangian(vm_models, p, formulation):
         dmu = rng.normal(0, 0.3, 6)
         for name, args in (("mass_matrix", (mu, p)), ("gravity", (mu, p)), ("coriolis_dmu", (mu, dmu, p))):
             a, b = ev(getattr(fast, name), *args), ev(getattr(la, name), *args)
-            assert np.linalg.norm(a - b) <= 1e-9 * max(np.linalg.norm(b), 1e-12), name
+            assert np.linalg.norm(a - b) <= 1e-9 * max(float(np.linalg.norm(b)), 1e-12), name
 
 
 mus = st.integers(0, 10_000).map(lambda s: random_reachable_poses(W3, 1, seed=s, tilt=0.5)[0])
@@ -175,7 +177,7 @@ def _per_design_mass_matrix(geom):
         attachments = [tuple(float(v) for v in row) for row in geom.attachments]
         geo = syms["geo"]
 
-    M, g, Cdmu = eq._leg_space(Const, mu, dmu, p)
+    M, g, Cdmu = eq._leg_space(cast("eq.SymbolicGeometry", Const), mu, dmu, p)  # duck-typed
     fd = ca.solve(M, syms["tau"] - Cdmu - g)
     return ca.Function("per_design", [mu, dmu, syms["tau"], p, syms["geo"]], [M, g, Cdmu, fd])
 
@@ -187,9 +189,11 @@ def test_geometry_as_an_input_equals_the_per_design_model(p):
     fr = Friction.off().vector()
     rl = [(rng.uniform(0.06, 0.3), rng.uniform(0.35, 0.8)) for _ in range(4)]
     designs = [VP] + [Geometry(r, l, r + l) for r, l in rl]  # stroke enough for every pose drawn
+    # delta (the revolute joints' height) and R (the slider's centre of mass) are inputs too.
+    designs += [Geometry(0.12, 0.5, 0.62, delta=0.03, R=0.4), Geometry(0.1, 0.45, 0.55, delta=-0.02, R=0.7)]
     for geom in designs:
         oracle = _per_design_mass_matrix(geom)
-        for mu in random_reachable_poses(geom, 4, seed=int(rng.integers(1e6)), tilt=0.3):
+        for mu in random_reachable_poses(geom, 4, seed=int(rng.integers(int(1e6))), tilt=0.3):
             dmu, tau = rng.normal(0, 0.3, 6), rng.normal(0, 3, 6)
             M0, g0, C0, fd0 = (np.array(x).squeeze() for x in oracle(mu, dmu, tau, p, geom.vector()))
             geo = geom.vector()
@@ -223,3 +227,15 @@ def test_one_library_serves_every_design_without_compiling():
         m = model(geom)
         assert m.compiled and float(m.singularity(kin.home(0.5 * geom.l))) == pytest.approx(1.0)
     assert codegen.COMPILES["count"] == before
+
+
+def test_the_model_says_where_its_functions_are_undefined(p):
+    m = model(W3, compiled=False)
+    inside, beyond, on_axis = [0.05, 0, 0.2, 0, 0, 0], [0, 0, 0.6, 0, 0, 0], [-0.064, 0, 0.2, 0, 0, 0]
+    assert np.all(np.isfinite(np.array(m.mass_matrix(inside, p))))
+    assert np.array_equal(m.require_defined(inside), inside)
+    for mu, limit in ((beyond, "link reach"), (on_axis, "axis clearance")):
+        assert np.isnan(np.array(m.mass_matrix(mu, p))).any()  # the raw CasADi Function does not check
+        with pytest.raises(kin.ReachError, match=limit) as e:
+            m.require_defined([inside, mu])
+        assert "pose 1" in str(e.value) and e.value.violations[0].leg == 1

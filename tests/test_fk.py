@@ -41,6 +41,7 @@ def test_the_kernel_on_floats_and_on_arrays_and_its_jacobian_against_differences
     for lean in ((1, 1, 1), (1, -1, 1), (-1, -1, 1)):
         q = np.c_[sol.theta, sol.rho + np.array(lean) * np.sqrt(W3.l**2 - sol.h**2)]  # the joints on that branch
         ev = fkin._evaln(mu, q, lean, W3)
+        assert ev.J is not None  # jac=True, the default
         assert np.abs(ev.F).max() < 1e-14
         one = fkin._eval1(mu[3].tolist(), q[3].tolist(), [float(v) for v in lean], W3)
         assert np.allclose(np.array(one[1]), ev.J[3], rtol=1e-13, atol=1e-13)
@@ -140,7 +141,9 @@ def test_fk_track_inverts_the_ik_of_the_vp_circle():
     assert np.abs(track.poses - mu).max() < 1e-9
     assert np.nanmax(track.residual) < 1e-10
     assert np.allclose(track.s, kin.singularity_measure(mu, VP), rtol=1e-8, atol=1e-10)
-    assert track.mode(0).working and track.mode(len(Q) - 1).working and len(track.modes) == 1
+    first, last = track.mode(0), track.mode(len(Q) - 1)
+    assert first is not None and last is not None
+    assert first.working and last.working and len(track.modes) == 1
 
 
 def test_fk_track_follows_the_paper_circle_through_the_forward_singularity():
@@ -152,6 +155,7 @@ def test_fk_track_follows_the_paper_circle_through_the_forward_singularity():
     assert track.failed == []
     assert track.mode_changes == crossings
     before, after = track.mode(crossings[0] - 1), track.mode(crossings[0])
+    assert before is not None and after is not None
     assert before.working and not after.working_side and after.det_sign == -before.det_sign
     assert after.lean == before.lean and after.elevation == before.elevation and after.upright
     assert np.abs(track.poses - mu).max() < 1e-9  # the platform's path, not its mirror across s = 0
@@ -170,7 +174,9 @@ def test_fk_track_reports_failed_samples_and_resumes_after_them():
     ok = np.setdiff1d(np.arange(len(Q)), track.failed)
     assert np.abs(track.poses[ok] - mu[ok]).max() < 1e-9
     assert [k for k, _ in track.modes] == [0, 301, 601, 801] and track.mode_changes == []
-    assert track.mode(300) is None and track.mode(450).working
+    assert track.mode(300) is None
+    resumed = track.mode(450)
+    assert resumed is not None and resumed.working
 
 
 def test_fk_track_mode_chooses_where_the_log_starts():
@@ -180,7 +186,8 @@ def test_fk_track_mode_chooses_where_the_log_starts():
     assert fkin.fk_track(Q, W3).failed == list(range(len(Q)))
     track = fkin.fk_track(Q, W3, start=mu[0], mode="any")
     assert track.failed == [] and np.abs(track.poses - mu).max() < 1e-9
-    assert not track.mode(0).working_side
+    start = track.mode(0)
+    assert start is not None and not start.working_side
     with pytest.raises(ValueError, match="mode"):
         fkin.fk_track(Q, W3, mode="upright")
     with pytest.raises(fkin.FKError, match=r"\(N, 6\)"):

@@ -1,6 +1,8 @@
 """MuJoCo as an independent check of the model: the same closed chain, projected to task space, and the
 same control law driving it through its joints."""
 
+from typing import Any, cast
+
 import numpy as np
 import pytest
 
@@ -26,7 +28,7 @@ def test_mujoco_mass_matrix_and_gravity_equal_ours(geom):
 
 def test_the_tiny_axial_link_inertia_does_not_change_the_result():
     mu = np.array([0.02, -0.01, 0.15, 0.17, -0.09, 0.05])
-    Ms = [mp.task_space_terms(*mp.load(W3, axial=a), W3, mu)[0] for a in (1e-9, 1e-7)]
+    Ms = [mp.task_space_terms(*cast("tuple[Any, Any]", mp.load(W3, axial=a)), W3, mu)[0] for a in (1e-9, 1e-7)]
     ours = np.array(model(W3, compiled=False).mass_matrix(mu, TABLE2.vector()))
     # Its effect is linear in the axial inertia: at 1e-9 kg m^2 it is 100x below that at 1e-7.
     e9, e7 = np.linalg.norm(Ms[0] - ours), np.linalg.norm(Ms[1] - ours)
@@ -60,7 +62,7 @@ def agreement():
     for name, scale in VALIDATION:
         for c in ("ctc", "pcwo", "pc"):
             P = path(name, 0.1, scale)
-            kw = dict(disturbances=Disturbances.off())
+            kw: dict[str, Any] = dict(disturbances=Disturbances.off())
             out[(name, c)] = (simulate(P, c, VP, plant="mujoco", **kw), simulate(P, c, VP, **kw))
     return out
 
@@ -80,6 +82,7 @@ def test_mujoco_closed_loop_agrees_with_the_casadi_plant(agreement, case):
 def test_the_papers_circle_on_paper_w3_is_stopped_at_the_first_crossing():
     r = simulate(path("circle"), "pc", W3, plant="mujoco", disturbances=Disturbances.off(), duration=10.0)
     assert not r.completed
+    assert r.stop is not None and r.mu is not None and r.rho is not None  # stopped; kept in memory
     assert r.stop.time == pytest.approx(4.4, abs=0.1)
     assert "forward singularity" in str(r.stop)
     assert np.all(np.isfinite(r.mu)) and np.all(np.isfinite(r.rho))
@@ -95,7 +98,7 @@ LOOP_CASES = [("polygon", 1.0, "pc", False), ("circle", 0.2, "pc", False), ("cir
 def loops():
     out = {}
     for name, scale, c, noisy in LOOP_CASES:
-        kw = dict(plant="mujoco", disturbances=Disturbances() if noisy else Disturbances.off(), seed=0)
+        kw: dict[str, Any] = dict(plant="mujoco", disturbances=Disturbances() if noisy else Disturbances.off(), seed=0)
         # "c" raises when the C loop cannot be built, so this never compares the Python loop with itself.
         out[(name, c, noisy)] = tuple(
             simulate(path(name, 0.1, scale), c, VP, mujoco_loop=loop, **kw) for loop in ("c", "python")
@@ -123,9 +126,11 @@ def test_the_c_loop_gives_the_numbers_of_the_python_loop(loops, case):
 
 
 def test_the_c_loop_stops_at_the_same_sample_on_the_papers_circle():
-    kw = dict(plant="mujoco", disturbances=Disturbances.off(), duration=10.0)
+    kw: dict[str, Any] = dict(plant="mujoco", disturbances=Disturbances.off(), duration=10.0)
     c, py = (simulate(path("circle"), "pc", W3, mujoco_loop=loop, **kw) for loop in ("c", "python"))
     assert not c.completed and not py.completed
+    assert c.stop is not None and py.stop is not None  # both stopped
+    assert c.s is not None and c.rho is not None and c.mu is not None and py.mu is not None  # kept in memory
     assert c.steps == py.steps and c.stop.time == py.stop.time and c.stop.limit == py.stop.limit
     assert c.stop.time == pytest.approx(4.39, abs=0.02) and "forward singularity" in c.stop.limit
     assert c.s[-1] * c.s[0] > 0 and np.all(np.isfinite(c.rho))  # the crossing sample itself is the guard's
@@ -148,8 +153,8 @@ def test_the_c_loop_continues_over_chunks_and_stops_itself():
         assert plant.loop == loop
         plant.start(ref[0, :6])
         parts = []
-        for a in range(0, len(t), 700):  # chunks of uneven length: E, Z, s0 and the stop carry over
-            part = plant.advance(ref[a : a + 700], zeros[0][a : a + 700], zeros[1][a : a + 700])
+        for k in range(0, len(t), 700):  # chunks of uneven length: E, Z, s0 and the stop carry over
+            part = plant.advance(ref[k : k + 700], zeros[0][k : k + 700], zeros[1][k : k + 700])
             parts.append(part)
             if part.stopped is not None:
                 break

@@ -44,7 +44,9 @@ def _energy_inverse_dynamics(geom, path, t, h=1e-4, e=1e-6):
 def test_efforts_equal_an_inverse_dynamics_from_the_energies(path):
     times = np.array([3.3, 12.7, 30.1]) if path.name == "circle" else np.array([12.5, 37.5, 62.5])
     mu, dmu, ddmu = path(times)
-    got = efforts(TaskSamples(times, mu, dmu, ddmu), VP, keep=True).rho[0]
+    kept = efforts(TaskSamples(times, mu, dmu, ddmu), VP, keep=True).rho
+    assert kept is not None  # keep=True keeps rho
+    got = kept[0]
     for k, t in enumerate(times):
         want = _energy_inverse_dynamics(VP, path, t)
         assert np.allclose(got[k], want, rtol=1e-6, atol=1e-6 * np.abs(want).max())
@@ -53,7 +55,9 @@ def test_efforts_equal_an_inverse_dynamics_from_the_energies(path):
 def test_a_constant_pose_needs_exactly_the_weight_through_the_joints():
     mu = np.array([0.02, -0.01, 0.15, 0.1, -0.05, 0.2])
     s = TaskSamples(np.zeros(3), np.tile(mu, (3, 1)), np.zeros((3, 6)), np.zeros((3, 6)))
-    rho = efforts(s, VP, keep=True).rho[0]
+    kept = efforts(s, VP, keep=True).rho
+    assert kept is not None  # keep=True keeps rho
+    rho = kept[0]
     m = model(VP, compiled=False)
     e = 1e-6
     dV = np.array(
@@ -90,6 +94,10 @@ def test_an_effort_bound_is_met_on_every_sample():
     assert res.certified
     torque, _, _ = terms.exact(res.x)
     assert torque[0] <= 2.0 and res.objective > free.objective
+    # The result, and the design file it writes, say which bound it meets and that the bound is active.
+    assert res.efforts is not None and res.efforts["active"] == ["max_torque"]
+    assert res.efforts["peak_torque_Nm"] == torque[0] and "max_force_N" not in res.efforts
+    assert res.design_file().certified_for["efforts"] == res.efforts == res.as_dict()["efforts"]
 
 
 SHORT = Polygon(duration=30.0)  # the polygon's first 30 s: its first edge and a turn, in a quarter of the time

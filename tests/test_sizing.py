@@ -136,13 +136,22 @@ def test_the_active_set_lands_on_the_first_versions_optimum(name):
     assert fast.poses_scanned < len(_boxes()[name].scan_poses()) / 5
 
 
+def _agree(name, task):
+    fast = optimize(task, seed=1)
+    full = optimize(task, seed=1, active_set=False)
+    assert fast.certified and full.certified, name
+    assert fast.objective == pytest.approx(full.objective, rel=5e-4), name
+
+
+def test_the_active_set_and_the_full_grid_agree_on_w1():
+    _agree("W1", _boxes()["W1"])  # about 25 s: the full grid is the first version's method
+
+
 @pytest.mark.slow
 def test_the_active_set_and_the_full_grid_agree_today():
     for name, task in _boxes().items():
-        fast = optimize(task, seed=1)
-        full = optimize(task, seed=1, active_set=False)
-        assert fast.certified and full.certified, name
-        assert fast.objective == pytest.approx(full.objective, rel=5e-4), name
+        if name != "W1":
+            _agree(name, task)
 
 
 def test_bounds_and_seeds_are_checked():

@@ -10,7 +10,7 @@ from rprs.design import PathTask
 from rprs.design.pareto import nondominated
 from rprs.dynamics.effort import TaskSamples, efforts
 from rprs.dynamics.params import Geometry, ReachLimits
-from rprs.dynamics.paths import Circle, Polygon
+from rprs.dynamics.paths import Circle, Polygon, ReferencePath
 
 LIMITS = ReachLimits(stroke_reserve=PATH_RESERVE)
 SCALE = 0.2  # the circle both studies use
@@ -111,7 +111,7 @@ def test_pareto_fronts_are_certified_nondominated_and_their_prose_is_their_numbe
     df = pd.read_csv(out / "pareto.csv", keep_default_na=False, na_values=[""])
     df["role"] = df.role.fillna("")
     md = (out / "pareto.md").read_text()
-    paths = {"polygon": Polygon(), "circle": Circle(orientation_scale=SCALE)}
+    paths: dict[str, ReferencePath] = {"polygon": Polygon(), "circle": Circle(orientation_scale=SCALE)}
     for name, path in paths.items():
         d = df[df.path == name]
         pts = d[d.point.notna()]

@@ -24,6 +24,7 @@ def test_a_design_file_round_trips_exactly(tmp_path):
     assert back.geometry == res.geometry and Geometry.load(f) == res.geometry
     assert back.limits == ReachLimits() and back.inertia == TABLE2
     assert back.as_dict() == res.design_file(TABLE2).as_dict() | {"provenance": back.provenance}
+    assert back.certified_for is not None and back.certificate is not None
     assert back.certified_for["path"] == "polygon" and back.certificate["feasible"] is True
     assert back.provenance["method"] == "ga" and back.provenance["seed"] == 1
     again = tmp_path / "again.json"
@@ -37,6 +38,11 @@ def test_a_design_file_round_trips_exactly(tmp_path):
         ("{not json", "not valid JSON"),
         (json.dumps({"format": "rprs-design/9", "geometry": {"r": 0.1, "l": 0.5, "d_max": 0.8}}), "'format'"),
         (json.dumps({"format": "rprs-design/1"}), "'geometry' is missing"),
+        (json.dumps({"geometry": {"r": 0.1, "l": 0.5, "d_max": 0.8}}), "'format' is missing"),
+        (
+            json.dumps({"format": "rprs-design/1", "geometry": {"r": 0.1, "l": 0.5, "d_max": 0.8}, "geometery": {}}),
+            "'geometery'",  # named as an unknown field
+        ),
         (json.dumps({"format": "rprs-design/1", "geometry": {"r": 0.1, "d_max": 0.8}}), "'geometry.l' is missing"),
         (json.dumps({"format": "rprs-design/1", "geometry": {"r": -0.1, "l": 0.5, "d_max": 0.8}}), "'geometry'"),
         (json.dumps({"format": "rprs-design/1", "geometry": {"r": "a", "l": 0.5, "d_max": 0.8}}), "'geometry.r'"),
@@ -97,7 +103,8 @@ def test_the_path_certificate_catches_a_crossing_between_samples():
     report = task.certify(VP)
     assert not report.feasible and report.worst["singularity"].margin < -0.05  # ... but not the path
     assert len(report.crossings) == 1 and abs(report.crossings[0] - 0.505) < 0.002
-    assert abs(report.worst["singularity"].time - 0.505) < 1e-4
+    t_worst = report.worst["singularity"].time
+    assert t_worst is not None and abs(t_worst - 0.505) < 1e-4
 
 
 class Segment:
@@ -134,7 +141,7 @@ def test_a_path_at_one_orientation_sizes_as_the_box_at_that_orientation(angles):
 
 def test_a_union_of_paths_is_certified_for_each():
     res = optimize(UnionTask((PathTask(Polygon()), PathTask(Circle(orientation_scale=0.2)))), seed=1)
-    assert res.certified
+    assert res.certified and res.geometry is not None
     for task in (PathTask(Polygon()), PathTask(Circle(orientation_scale=0.2))):
         assert task.certify(res.geometry).feasible
 
@@ -142,7 +149,7 @@ def test_a_union_of_paths_is_certified_for_each():
 def test_a_pose_list_is_certified_pose_by_pose():
     poses = random_reachable_poses(W3, 30, seed=3, tilt=0.2)
     res = optimize(PoseTask(poses), seed=1)
-    assert res.certified
+    assert res.certified and res.geometry is not None
     from rprs.dynamics import kinematics as kin
 
     assert all(kin.check_pose(mu, res.geometry).reachable for mu in poses)

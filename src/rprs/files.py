@@ -7,9 +7,10 @@ give it (0666 less the user's umask), not the 0600 of a temporary file.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 
@@ -27,11 +28,11 @@ def _umask() -> int:
     return old
 
 
-def atomic_write(path, write: Callable[[Path], object]) -> Path:
-    """Create ``path`` by calling ``write(tmp)`` on a temporary path beside it, then renaming.
+@contextlib.contextmanager
+def staged(path) -> Iterator[Path]:
+    """A temporary path beside ``path``: renamed onto it when the block ends, removed if it raises.
 
-    ``write`` may open ``tmp`` by name (matplotlib, pandas) or as a file. The parent folder
-    is created if needed.
+    The parent folder is created if needed.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -39,13 +40,22 @@ def atomic_write(path, write: Callable[[Path], object]) -> Path:
     os.close(fd)
     tmp = Path(name)
     try:
-        write(tmp)
+        yield tmp
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    return path
+
+
+def atomic_write(path, write: Callable[[Path], object]) -> Path:
+    """Create ``path`` by calling ``write(tmp)`` on a temporary path beside it, then renaming.
+
+    ``write`` may open ``tmp`` by name (matplotlib, pandas) or as a file (see ``staged``).
+    """
+    with staged(path) as tmp:
+        write(tmp)
+    return Path(path)
 
 
 def write_text(path, text: str) -> Path:

@@ -138,14 +138,50 @@ def _connect(address: str, timeout: float):
     """A Client of the Dask scheduler at ``address``, or SchedulerError naming it, within about ``timeout`` s."""
     from dask.distributed import Client
 
+    _probe(address, timeout)
     try:
         return Client(address, timeout=timeout)
-    except (OSError, TimeoutError) as e:
-        why = " ".join(str(e).split())[:160] or type(e).__name__
+    except Exception as e:  # noqa: BLE001 - whatever the peer did, the address is what the user must change
+        raise _unreachable(address, timeout, e) from None
+
+
+def _probe(address: str, timeout: float) -> None:
+    """Ask the peer at ``address`` who it is, under one hard deadline for the connect, the handshake and
+    the answer; SchedulerError unless a Dask scheduler answers.
+
+    Client's own timeout bounds the TCP connect but not every read after it: a peer that accepts and
+    stays silent would hang it, and one that answers with something else (an HTTP server) makes it
+    read a garbage frame length.
+    """
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def ask():
+        comm = await connect(address, timeout=timeout)
+        try:
+            await comm.write({"op": "identity"})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    try:
+        reply = asyncio.run(asyncio.wait_for(ask(), timeout))
+    except Exception as e:  # noqa: BLE001 - see _connect
+        raise _unreachable(address, timeout, e) from None
+    if not (isinstance(reply, dict) and reply.get("type") == "Scheduler"):
         raise SchedulerError(
-            f"--scheduler {address}: no Dask scheduler answers there within {timeout:g} s ({why}); "
+            f"--scheduler {address}: something answers there, but not a Dask scheduler; "
             "start one with 'dask scheduler', or give local:N"
-        ) from None
+        )
+
+
+def _unreachable(address: str, timeout: float, e: BaseException) -> SchedulerError:
+    why = " ".join(str(e).split())[:160] or type(e).__name__
+    return SchedulerError(
+        f"--scheduler {address}: no Dask scheduler answers there within {timeout:g} s ({why}); "
+        "start one with 'dask scheduler', or give local:N"
+    )
 
 
 # What Dask's nannies would set in the environment of the process that starts them (ours) so that

@@ -90,6 +90,15 @@ def warn_once(key, message: str, category=UserWarning, stacklevel: int = 3) -> N
     warnings.warn(message, category, stacklevel=stacklevel)
 
 
+def say_once(key, message: str) -> None:
+    """One line on stderr ("rprs: message") the first time ``key`` is seen in this process: what the
+    toolkit did in the user's place (a cache moved aside, a slower fallback), not a warning to act on."""
+    if key in _warned:
+        return
+    _warned.add(key)
+    print(f"rprs: {message}", file=sys.stderr, flush=True)
+
+
 def memo(fn):
     """Build once per process and argument tuple (``functools.cache``), resettable by ``clear_memos``."""
     cached = functools.cache(fn)

@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     install_interrupt_handlers()
     one_line_warnings()
     argv = sys.argv[1:] if argv is None else list(argv)
-    name = f"rprs {_command(argv)}"
+    name = f"rprs {_command(argv)}".strip()
     try:
         parser = build_parser()
         args = parser.parse_args(c.protect_negative_numbers(argv))
@@ -50,8 +50,7 @@ def main(argv=None) -> int:
             raise KeyboardInterrupt
         return code
     except KeyboardInterrupt:
-        print(f"\n{name}: interrupted; nothing half-written was left", file=sys.stderr)
-        return c.INTERRUPTED
+        return _failed(argv, c.INTERRUPTED, f"\n{name}: interrupted; nothing half-written was left")
     except BrokenPipeError:  # the reader went away (| head): leave quietly, as any Unix tool does
         import os
 
@@ -61,23 +60,30 @@ def main(argv=None) -> int:
         from rprs.parallel import SchedulerError
 
         if isinstance(e, (c.UsageError, SchedulerError)):
-            print(f"{name}: error: {e}", file=sys.stderr)
-            return c.USAGE
+            return _failed(argv, c.USAGE, f"{name}: error: {e}")
+        text = str(e).splitlines()[0] if str(e) else ""
+        message = f"{name}: internal error: {type(e).__name__}: {text}"
         if "--debug" in argv:
             import traceback
 
             traceback.print_exc()
-        else:
-            text = str(e).splitlines()[0] if str(e) else ""
-            print(
-                f"{name}: internal error: {type(e).__name__}: {text} (run again with --debug for the traceback)",
-                file=sys.stderr,
-            )
-        return c.INTERNAL
+            return _failed(argv, c.INTERNAL, "")
+        return _failed(argv, c.INTERNAL, f"{message} (run again with --debug for the traceback)")
+
+
+def _failed(argv, code: int, line: str) -> int:
+    """Exit code with its one line on stderr; with --json also {"ok": false, "exit", "error"} on stdout."""
+    if line:
+        print(line, file=sys.stderr)
+    if "--json" in argv:
+        import json
+
+        print(json.dumps({"ok": False, "exit": code, "error": line.strip()}))
+    return code
 
 
 def _command(argv) -> str:
-    return next((a for a in argv if a in COMMANDS), "").strip() or "rprs"
+    return next((a for a in argv if a in COMMANDS), "")
 
 
 if __name__ == "__main__":

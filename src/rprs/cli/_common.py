@@ -21,7 +21,7 @@ class UsageError(Exception):
 
 class Parser(argparse.ArgumentParser):
     def error(self, message):
-        self.exit(USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        raise UsageError(f"{message} (see {self.prog} --help)")
 
 
 def protect_negative_numbers(argv: list[str]) -> list[str]:
@@ -63,6 +63,28 @@ def non_negative(text: str) -> float:
     v = finite(text)
     if v < 0:
         raise argparse.ArgumentTypeError(f"{text.strip()!r} must not be negative")
+    return v
+
+
+def payload(text: str) -> float:
+    """A point mass at P, kg, within the model's bound (rprs.dynamics.params.MAX_PAYLOAD)."""
+    from rprs.dynamics.params import MAX_PAYLOAD
+
+    v = non_negative(text)
+    if v > MAX_PAYLOAD:
+        raise argparse.ArgumentTypeError(f"{text.strip()!r} kg is beyond the largest payload, {MAX_PAYLOAD:g} kg")
+    return v
+
+
+def estimate_scale(text: str) -> float:
+    """The controller's masses and inertias over the truth, within (0, MAX_ESTIMATE_SCALE]."""
+    from rprs.dynamics.params import MAX_ESTIMATE_SCALE
+
+    v = positive(text)
+    if v > MAX_ESTIMATE_SCALE:
+        raise argparse.ArgumentTypeError(
+            f"{text.strip()!r} is beyond the largest estimate scale, {MAX_ESTIMATE_SCALE:g}"
+        )
     return v
 
 

@@ -26,7 +26,7 @@ def add(sub) -> None:
     )
     p.add_argument(
         "--estimate-scale",
-        type=c.positive,
+        type=c.estimate_scale,
         default=0.9,
         help="the controller's masses and inertias are the design's times this (default 0.9)",
     )

@@ -23,7 +23,7 @@ def add(sub) -> None:
         metavar=("VX", "VY", "VZ", "WA", "WB", "WC"),
         help="m/s and deg/s (default zero)",
     )
-    p.add_argument("--payload", type=c.non_negative, default=0.0, help="point mass at P, kg (default 0)")
+    p.add_argument("--payload", type=c.payload, default=0.0, help="point mass at P, kg (default 0)")
     p.add_argument(
         "--formulation",
         choices=["leg-space", "newton-euler", "lagrange"],
@@ -58,7 +58,7 @@ def add(sub) -> None:
     )
     p.add_argument("--omega", type=c.positive, help="circle frequency, rad/s (default 0.1)")
     p.add_argument("--orientation-scale", type=c.non_negative, help="circle orientation amplitudes x this")
-    p.add_argument("--payload", type=c.non_negative, default=0.0, help="point mass at P, kg (default 0)")
+    p.add_argument("--payload", type=c.payload, default=0.0, help="point mass at P, kg (default 0)")
     p.add_argument("--friction", action="store_true", help="add SPEC's joint friction (off by default)")
     c.add_design(p)
     p.set_defaults(run=effort)
@@ -139,23 +139,29 @@ def effort(args) -> int:
     res = efforts(samples, geom, c.inertia(args), args.payload, Friction() if args.friction else None)
     peak, when, rms = res.peak[0], res.peak_time[0], res.rms[0]
     names = ("th1", "th2", "th3", "d1", "d2", "d3")
+    timed = len(samples) > 1 and samples.t[-1] > samples.t[0]
     payload = {
         "peak_rho": peak.tolist(),
-        "peak_time": when.tolist(),
+        "peak_time": when.tolist() if timed else None,
         "rms_rho": rms.tolist(),
         "peak_torque_Nm": float(res.peak_torque[0]),
         "peak_force_N": float(res.peak_force[0]),
         "joints": list(names),
         "units": ["N m"] * 3 + ["N"] * 3,
         "samples": len(samples),
-        "sample_period_s": float(samples.t[1] - samples.t[0]) if len(samples) > 1 else None,
+        "sample_period_s": float(samples.t[1] - samples.t[0]) if timed else None,
         "feasible": True,
     }
+    if not timed:
+        payload["peak_time_null_reason"] = payload["sample_period_s_null_reason"] = (
+            "the task has no time: its poses are held still, one after another (give a T column for a timed task)"
+        )
     lines = [
         f"efforts along {what}, {len(samples)} samples (rotary N m, prismatic N):",
         "  joint     peak |rho|     at t (s)     rms rho",
     ]
-    lines += [f"  {n:5s} {p:14.6g} {w:12.3f} {r:12.6g}" for n, p, w, r in zip(names, peak, when, rms)]
+    at = [f"{w:12.3f}" if timed else f"{'-':>12s}" for w in when]
+    lines += [f"  {n:5s} {p:14.6g} {w} {r:12.6g}" for n, p, w, r in zip(names, peak, at, rms)]
     lines.append(f"peak torque {res.peak_torque[0]:.6g} N m, peak force {res.peak_force[0]:.6g} N")
     c.emit(args, payload, "\n".join(lines), reasons={"peak_rho": "J is singular at the peak"})
     return c.OK

@@ -34,7 +34,10 @@ def add(sub) -> None:
     p.add_argument("--seed", type=c.seed, default=1, help="seed of every random draw, in [0, 2^32 - 1] (default 1)")
     p.add_argument("--pop", type=int, default=50, help="population (default 50)")
     p.add_argument(
-        "--generations", type=int, help="generation cap (default 300 = 100 x 3 variables for the GA, 120 for NSGA-II)"
+        "--generations",
+        type=int,
+        help="generations (default 300 = 100 x 3 variables for the GA, 120 for NSGA-II); a certification "
+        "round that finds poses broken between the scanned ones adds a stall's worth",
     )
     p.add_argument(
         "--method",
@@ -70,7 +73,7 @@ def add(sub) -> None:
     )
     e.add_argument("--max-torque", type=c.positive, metavar="NM", help="bound on the peak rotary effort, N m")
     e.add_argument("--max-force", type=c.positive, metavar="N", help="bound on the peak prismatic effort, N")
-    e.add_argument("--payload", type=c.non_negative, default=0.0, help="payload for the efforts, kg (default 0)")
+    e.add_argument("--payload", type=c.payload, default=0.0, help="payload for the efforts, kg (default 0)")
     e.add_argument("--friction", action="store_true", help="joint friction in the efforts (default off)")
     p.set_defaults(run=run)
 

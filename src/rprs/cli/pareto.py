@@ -30,7 +30,7 @@ def _bounded(args, task, bounds, terms) -> int:
     from rprs.design.sizing import optimize
 
     from .kinematics import report_lines
-    from .optimize import _progress
+    from .optimize import _describe, _progress
 
     progress, done = _progress(args)
     with c.executor(args) as ex:
@@ -49,15 +49,20 @@ def _bounded(args, task, bounds, terms) -> int:
         finally:
             done()
     payload = res.as_dict()
+    payload["task"] = _describe(args, task)
     lines = [
         f"r = {res.x[0]:.5f} m, l = {res.x[1]:.5f} m, d_max = {res.x[2]:.5f} m",
         f"objective r + l + d_max = {res.objective:.5f} m",
         f"certified: {str(res.certified).lower()} ({res.message})",
     ]
-    if res.feasible:
-        torque, force, _ = terms.exact(res.x)
-        payload["peak_torque_Nm"], payload["peak_force_N"] = float(torque[0]), float(force[0])
-        lines.append(f"peak efforts along the task: {torque[0]:.4g} N m, {force[0]:.4g} N (every sample)")
+    e = res.efforts or {}
+    if "peak_torque_Nm" in e:
+        payload["peak_torque_Nm"], payload["peak_force_N"] = e["peak_torque_Nm"], e["peak_force_N"]
+        active = f"; active bounds: {', '.join(e['active'])}" if e["active"] else ""
+        lines.append(
+            f"peak efforts along the task: {e['peak_torque_Nm']:.4g} N m, {e['peak_force_N']:.4g} N "
+            f"(every sample){active}"
+        )
     if res.report is not None:
         lines += report_lines(res.report)
     if res.certified and args.out is not None:

@@ -18,8 +18,10 @@ def add(sub) -> None:
     c.add_path(p, required=True)
     p.add_argument("--controller", choices=["ctc", "pcwo", "pc"], required=True)
     p.add_argument("--duration", type=c.positive, help="s (default: the path's own, 100 or 120)")
-    p.add_argument("--estimate-scale", type=c.positive, default=0.9, help="controller's masses and inertias x this")
-    p.add_argument("--payload", type=c.non_negative, default=0.0, help="kg at P, carried by the true plant only")
+    p.add_argument(
+        "--estimate-scale", type=c.estimate_scale, default=0.9, help="controller's masses and inertias x this (0, 10]"
+    )
+    p.add_argument("--payload", type=c.payload, default=0.0, help="kg at P, carried by the true plant only")
     p.add_argument(
         "--no-noise",
         action="store_true",
