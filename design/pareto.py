@@ -24,8 +24,6 @@ from rprs.dynamics.params import TABLE2, Geometry, ReachLimits
 from .objectives import OBJECTIVES, PEAK_RTOL, UNITS, EffortTerms
 from .sizing import (
     EQ32,
-    ETA_CX,
-    ETA_MUT,
     Individual,
     SizingProblem,
     _as_task,
@@ -38,6 +36,12 @@ from .sizing import (
 )
 from .task import Task
 from .workspace import Report
+
+# The distribution indices of SBX and polynomial mutation: Deb's NSGA-II values (pymoo's defaults too).
+# Wider than the single-objective GA's (30, 60), which converges on one point; a front must spread.
+ETA_CX, ETA_MUT = 15.0, 20.0
+# SLSQP's tolerance when a front point is polished: 1e-10 m of size, far below what a front can show.
+POLISH_FTOL = 1e-10
 
 PENALTY = 1e9  # the objectives of an infeasible design: above any feasible one, ranked by violation
 
@@ -397,7 +401,7 @@ def _polished(points, problem, terms, names, limits, task, known) -> list:
         return points
     candidates = []
     for p in points:
-        x = polish(problem, p.x, caps=_caps_for(terms, p))
+        x = polish(problem, p.x, caps=_caps_for(terms, p), ftol=POLISH_FTOL)
         rep = task.certify(_geometry(x), limits) if np.sum(x) < np.sum(p.x) - 1e-12 else None
         # The polished design replaces the point: no objective of it is worse (to rounding), size is better.
         candidates.append((x, rep) if rep is not None and rep.feasible else (p.x, p.report))

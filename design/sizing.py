@@ -284,7 +284,7 @@ def ga_run(
     return state
 
 
-def polish(problem: SizingProblem, x0: np.ndarray, safety: float = 1e-12, caps=None) -> np.ndarray:
+def polish(problem: SizingProblem, x0: np.ndarray, safety: float = 1e-12, caps=None, ftol: float = 1e-14) -> np.ndarray:
     """The GA's best refined by a local NLP on the active set (MATLAB ga's hybrid function, fmincon).
 
     Minimise r + l + d_max with every margin of every active pose (per leg and side) kept
@@ -293,6 +293,8 @@ def polish(problem: SizingProblem, x0: np.ndarray, safety: float = 1e-12, caps=N
     step that moves a Pareto point onto the front without giving up any other objective.
     The answer is the farthest point towards SLSQP's solution that the active set still
     admits (bisection on the segment), so it is never worse, nor less feasible, than x0.
+    ``ftol`` is SLSQP's: the default drives a single optimum to the last digit; a front,
+    whose points only need to be on it, can stop sooner and spend its evaluations on the search.
     """
     from scipy.optimize import minimize
 
@@ -326,7 +328,7 @@ def polish(problem: SizingProblem, x0: np.ndarray, safety: float = 1e-12, caps=N
             method="SLSQP",
             bounds=list(zip(lo, hi)),
             constraints=[{"type": "ineq", "fun": lambda x: cons(x, 1e-10)}],
-            options={"maxiter": 200, "ftol": 1e-14},
+            options={"maxiter": 200, "ftol": ftol},
         )
     except (ValueError, np.linalg.LinAlgError):
         return x0

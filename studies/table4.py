@@ -104,16 +104,37 @@ def improvements(df: pd.DataFrame, mode: str) -> list[str]:
     return out
 
 
-def crossing_lines(df: pd.DataFrame) -> list[str]:
-    out = []
+def _pc_rows(df: pd.DataFrame) -> dict:
+    """PC's row on each path, deterministic where the table has it."""
+    rows = {}
     for path in ("circle", "polygon"):
         sub = df[(df.path == path) & (df["mode"] == "deterministic") & (df.controller == "pc")]
         if not len(sub):
             sub = df[(df.path == path) & (df.controller == "pc")]
-        r = sub.iloc[0]
+        rows[path] = sub.iloc[0]
+    return rows
+
+
+def crossing_lines(df: pd.DataFrame) -> list[str]:
+    """The crossings section: which paths s changes sign along, then PC's crossings and efforts on each."""
+    rows = _pc_rows(df)
+    crossed = [p for p, r in rows.items() if r.singular_crossings]
+    if crossed:
+        where = " and ".join(f"the {p}" for p in crossed)
+        head = (
+            f"s = det J / det J(home) changes sign along {where} on paper-W3. The task-space plant runs "
+            "through, since M(mu) stays regular; the joint efforts rho = J^-T tau that a real machine would "
+            "need peak at the crossings:"
+        )
+    else:
+        head = "s = det J / det J(home) keeps its sign along both paths in these runs:"
+    out = [head, ""]
+    for path, r in rows.items():
+        n = r.singular_crossings
+        first = f", the first at t = {r.first_crossing_s:.2f} s" if n else ""
         out.append(
-            f"- {path}: {r.singular_crossings} crossings of the forward singularity by PC "
-            f"({r['mode']}), the first at t = {r.first_crossing_s:.2f} s; peak joint efforts "
+            f"- {path}: {n} crossing{'' if n == 1 else 's'} of the forward singularity by PC "
+            f"({r['mode']}){first}; peak joint efforts "
             f"{r.peak_rho_rotary_Nm:.3g} N m and {r.peak_rho_prismatic_N:.3g} N"
         )
     return out
@@ -140,10 +161,6 @@ def main(out_dir="results", budget="full", scheduler=None) -> list[Path]:
         md += [f"## {mode}", "", markdown_table(sub.drop(columns=["mode"])), "", *improvements(df, mode), ""]
     md += [
         "## Forward-singularity crossings",
-        "",
-        "s = det J / det J(home) changes sign along both paths on paper-W3. The task-space plant runs "
-        "through, since M(mu) stays regular; the joint efforts rho = J^-T tau that a real machine would "
-        "need peak at the crossings:",
         "",
         *crossing_lines(df),
         "",
