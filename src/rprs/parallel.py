@@ -165,13 +165,22 @@ def _probe(address: str, timeout: float) -> None:
         finally:
             comm.abort()
 
+    def run():  # on a thread of its own, with its own event loop: a notebook's loop may be running here
+        return asyncio.run(asyncio.wait_for(ask(), timeout))
+
+    from concurrent.futures import ThreadPoolExecutor
+
     try:
-        reply = asyncio.run(asyncio.wait_for(ask(), timeout))
-    except Exception as e:  # noqa: BLE001 - see _connect
+        with ThreadPoolExecutor(1, thread_name_prefix="rprs-probe") as pool:
+            reply = pool.submit(run).result()
+    except (OSError, TimeoutError) as e:
         raise _unreachable(address, timeout, e) from None
+    except Exception as e:  # noqa: BLE001 - it answered, but not in Dask's protocol (an HTTP server, ...)
+        reply = e
     if not (isinstance(reply, dict) and reply.get("type") == "Scheduler"):
+        why = f" ({type(reply).__name__})" if isinstance(reply, Exception) else ""
         raise SchedulerError(
-            f"--scheduler {address}: something answers there, but not a Dask scheduler; "
+            f"--scheduler {address}: something answers there, but not a Dask scheduler{why}; "
             "start one with 'dask scheduler', or give local:N"
         )
 
