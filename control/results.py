@@ -43,7 +43,11 @@ class GuardStop:
             "message": str(self),
         }
         if not self.leg:
-            out["leg_null_reason"] = kin.PLATFORM_LIMIT
+            out["leg_null_reason"] = (
+                kin.PLATFORM_LIMIT
+                if "singularity" in self.limit
+                else "the stop concerns the whole machine, not one leg"
+            )
         if out["value"] is None:
             out["value_null_reason"] = "the limit has no finite value here"
         return out

@@ -129,7 +129,7 @@ class ParetoResult:
             "method": "nsga2",
             "seed": self.seed,
             "units": {k: UNITS[k] for k in self.objectives},
-        }
+        } | ({"efforts": self.efforts.describe()} if self.efforts is not None and self.efforts.needs_efforts else {})
 
     def save(self, folder) -> list:
         """front.csv, a design file a point (design_00.json, ...) and front.png, written atomically."""
@@ -154,12 +154,16 @@ class ParetoResult:
             for i, p in enumerate(self.front)
         ]
         paths = [write_text(folder / "front.csv", pd.DataFrame(rows).to_csv(index=False))]
+        certified_for = None if self.task is None else self.task.describe()
+        if certified_for is not None and self.efforts is not None and self.efforts.needs_efforts:
+            # The bounds, payload and friction the efforts assumed; each point's peaks are its objectives.
+            certified_for["efforts"] = self.efforts.describe()
         for i, p in enumerate(self.front):
             f = DesignFile(
                 p.geometry,
                 self.limits,
                 TABLE2 if self.efforts is None else self.efforts.inertia,
-                None if self.task is None else self.task.describe(),
+                certified_for,
                 None if p.report is None else p.report.as_dict(),
                 provenance("nsga2", self.seed, self.evaluations) | {"objectives": p.objectives},
             )

@@ -92,12 +92,8 @@ class DesignFile:
         fmt = d["format"]
         if fmt != FORMAT:
             raise DesignFileError(f"{where}: field 'format' is {fmt!r}; this toolkit reads {FORMAT!r}")
-        unknown = sorted(set(d) - set(FIELDS))
-        if unknown:
-            raise DesignFileError(
-                f"{where}: unknown field(s) {', '.join(map(repr, unknown))}; a {FORMAT} file has {', '.join(FIELDS)}"
-            )
-        g = _section(d, "geometry", where, required=True)
+        _refuse_unknown(d, FIELDS, where)
+        g = _section(d, "geometry", where, required=True, fields=("r", "l", "d_max", "delta", "psi", "R"))
         geometry = _build(
             Geometry,
             where,
@@ -111,7 +107,7 @@ class DesignFile:
                 "R": _number(g, "R", where, "geometry", default=None),
             },
         )
-        lim = _section(d, "limits", where, required=False)
+        lim = _section(d, "limits", where, required=False, fields=[f.name for f in dataclasses.fields(ReachLimits)])
         limits = (
             ReachLimits()
             if lim is None
@@ -125,7 +121,7 @@ class DesignFile:
                 },
             )
         )
-        ine = _section(d, "inertia", where, required=False)
+        ine = _section(d, "inertia", where, required=False, fields=INERTIA_FIELDS)
         inertia = (
             None
             if ine is None
@@ -162,7 +158,7 @@ def provenance(method: str, seed, evaluations) -> dict:
     }
 
 
-def _section(d, key, where, required):
+def _section(d, key, where, required, fields):
     v = d.get(key)
     if v is None:
         if required:
@@ -170,7 +166,16 @@ def _section(d, key, where, required):
         return None
     if not isinstance(v, dict):
         raise DesignFileError(f"{where}: field {key!r} must be an object")
+    _refuse_unknown(v, fields, where, key)
     return v
+
+
+def _refuse_unknown(section: dict, fields, where: str, parent: str | None = None) -> None:
+    """A misspelt key would leave its default in place, silently another robot: refuse it by name."""
+    unknown = sorted(set(section) - set(fields))
+    if unknown:
+        names = ", ".join(repr(k if parent is None else f"{parent}.{k}") for k in unknown)
+        raise DesignFileError(f"{where}: unknown field(s) {names}; {parent or 'the file'} has {', '.join(fields)}")
 
 
 _MISSING = object()

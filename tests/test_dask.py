@@ -207,6 +207,8 @@ def test_a_peer_that_is_no_scheduler_exits_2_within_seconds(peer):
         server.close()
     assert r.returncode == 2 and address in r.stderr and len(errors(r)) == 1, r.stderr
     assert strict_json(r.stdout)["exit"] == 2
+    says = "not a Dask scheduler" if peer == "http" else "no Dask scheduler answers there"
+    assert says in r.stderr, r.stderr
 
 
 def _worker_state():

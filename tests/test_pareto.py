@@ -97,7 +97,7 @@ def test_an_effort_bound_is_met_on_every_sample():
     # The result, and the design file it writes, say which bound it meets and that the bound is active.
     assert res.efforts is not None and res.efforts["active"] == ["max_torque"]
     assert res.efforts["peak_torque_Nm"] == torque[0] and "max_force_N" not in res.efforts
-    assert res.design_file().certified_for["efforts"] == res.efforts == res.as_dict()["efforts"]
+    assert res.design_file().certified_for["efforts"] == terms.describe(res.x)  # recomputed, every sample
 
 
 SHORT = Polygon(duration=30.0)  # the polygon's first 30 s: its first edge and a turn, in a quarter of the time
@@ -194,6 +194,10 @@ def test_the_command_line_front(tmp_path):
         "polygon",
         "--objectives",
         "size,force",
+        "--max-torque",
+        "5",
+        "--payload",
+        "0.5",
         "--pop",
         "12",
         "--generations",
@@ -209,5 +213,8 @@ def test_the_command_line_front(tmp_path):
     assert set(out["front"][0]["objectives"]) == {"size", "force"}
     names = {f.name for f in tmp_path.iterdir()}
     assert {"front.csv", "front.png", "design_00.json"} <= names
+    # Each design file says what its efforts assumed: the bound and the payload given.
+    efforts = strict_json((tmp_path / "design_00.json").read_text())["certified_for"]["efforts"]
+    assert efforts["max_torque_Nm"] == 5.0 and efforts["payload_kg"] == 0.5 and out["efforts"] == efforts
     r = rprs("optimize", "--workspace", "W1", "--objectives", "size,torque")
     assert r.returncode == 2 and "--path or --poses" in r.stderr

@@ -43,6 +43,16 @@ def test_a_design_file_round_trips_exactly(tmp_path):
             json.dumps({"format": "rprs-design/1", "geometry": {"r": 0.1, "l": 0.5, "d_max": 0.8}, "geometery": {}}),
             "'geometery'",  # named as an unknown field
         ),
+        (
+            json.dumps({"format": "rprs-design/1", "geometry": {"r": 0.1, "l": 0.5, "d_max": 0.8, "dleta": 0.03}}),
+            "'geometry.dleta'",
+        ),
+        (
+            json.dumps(
+                {"format": "rprs-design/1", "geometry": {"r": 0.1, "l": 0.5, "d_max": 0.8}, "limits": {"s_mn": 0.2}}
+            ),
+            "'limits.s_mn'",
+        ),
         (json.dumps({"format": "rprs-design/1", "geometry": {"r": 0.1, "d_max": 0.8}}), "'geometry.l' is missing"),
         (json.dumps({"format": "rprs-design/1", "geometry": {"r": -0.1, "l": 0.5, "d_max": 0.8}}), "'geometry'"),
         (json.dumps({"format": "rprs-design/1", "geometry": {"r": "a", "l": 0.5, "d_max": 0.8}}), "'geometry.r'"),

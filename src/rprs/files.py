@@ -37,7 +37,7 @@ def staged(path) -> Iterator[Path]:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = None
-    try:  # from the file's creation on, so that an interrupt at any point leaves nothing behind
+    try:  # an interrupt in the block, or while renaming, leaves nothing behind
         fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp" + path.suffix)
         tmp = Path(name)
         os.close(fd)

@@ -141,7 +141,7 @@ def _connect(address: str, timeout: float):
     _probe(address, timeout)
     try:
         return Client(address, timeout=timeout)
-    except Exception as e:  # noqa: BLE001 - whatever the peer did, the address is what the user must change
+    except (OSError, TimeoutError) as e:
         raise _unreachable(address, timeout, e) from None
 
 
@@ -168,15 +168,19 @@ def _probe(address: str, timeout: float) -> None:
     def run():  # on a thread of its own, with its own event loop: a notebook's loop may be running here
         return asyncio.run(asyncio.wait_for(ask(), timeout))
 
+    import struct
     from concurrent.futures import ThreadPoolExecutor
 
+    pool = ThreadPoolExecutor(1, thread_name_prefix="rprs-probe")
     try:
-        with ThreadPoolExecutor(1, thread_name_prefix="rprs-probe") as pool:
-            reply = pool.submit(run).result()
+        # The deadline holds even where the loop cannot cancel (a host name stuck in getaddrinfo).
+        reply = pool.submit(run).result(timeout + 1)
     except (OSError, TimeoutError) as e:
         raise _unreachable(address, timeout, e) from None
-    except Exception as e:  # noqa: BLE001 - it answered, but not in Dask's protocol (an HTTP server, ...)
-        reply = e
+    except (MemoryError, ValueError, TypeError, KeyError, EOFError, struct.error) as e:
+        reply = e  # it answered, but not in Dask's protocol (an HTTP server reads as a frame of exabytes)
+    finally:
+        pool.shutdown(wait=False)
     if not (isinstance(reply, dict) and reply.get("type") == "Scheduler"):
         why = f" ({type(reply).__name__})" if isinstance(reply, Exception) else ""
         raise SchedulerError(

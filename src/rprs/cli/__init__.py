@@ -42,6 +42,7 @@ def main(argv=None) -> int:
     one_line_warnings()
     argv = sys.argv[1:] if argv is None else list(argv)
     name = f"rprs {_command(argv)}".strip()
+    c.PRINTED["json"] = False
     try:
         parser = build_parser()
         args = parser.parse_args(c.protect_negative_numbers(argv))
@@ -67,15 +68,16 @@ def main(argv=None) -> int:
             import traceback
 
             traceback.print_exc()
-            return _failed(argv, c.INTERNAL, "")
+            return _failed(argv, c.INTERNAL, message, said=True)
         return _failed(argv, c.INTERNAL, f"{message} (run again with --debug for the traceback)")
 
 
-def _failed(argv, code: int, line: str) -> int:
-    """Exit code with its one line on stderr; with --json also {"ok": false, "exit", "error"} on stdout."""
-    if line:
+def _failed(argv, code: int, line: str, said: bool = False) -> int:
+    """Exit code with its one line on stderr (unless ``said``: the traceback stands for it); with --json
+    also {"ok": false, "exit", "error"} on stdout, unless the command printed its own object already."""
+    if not said:
         print(line, file=sys.stderr)
-    if "--json" in argv:
+    if "--json" in argv and not c.PRINTED["json"]:
         import json
 
         print(json.dumps({"ok": False, "exit": code, "error": line.strip()}))

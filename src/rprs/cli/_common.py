@@ -20,6 +20,10 @@ class UsageError(Exception):
 
 
 class Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)  # --js is not --json: a flag is spelt out, or refused
+        super().__init__(*args, **kwargs)
+
     def error(self, message):
         raise UsageError(f"{message} (see {self.prog} --help)")
 
@@ -319,12 +323,17 @@ def task(args, orientations=None):
 # ----------------------------------------------------------------------------- output
 
 
+# Whether this command has printed its JSON object (so that a late failure adds no second one).
+PRINTED = {"json": False}
+
+
 def emit(args, payload: dict, text: str, reasons: dict | None = None) -> None:
     """Print the payload as strict JSON with --json, else the text."""
     if getattr(args, "json", False):
         from rprs.jsonout import dumps
 
         print(dumps(payload, reasons))
+        PRINTED["json"] = True
     else:
         print(text)
 
