@@ -183,7 +183,8 @@ def _compile(
             [cc, *base_flags, str(src), *map(str, extra), "-o", str(out), *flags, "-lm"], capture_output=True, text=True
         )
         if proc.returncode != 0:
-            return f"compiling {name} failed ({' '.join(proc.stderr.split())[:200]})"
+            said = " ".join(proc.stderr.split())[:200] or f"{cc} exited {proc.returncode} and said nothing"
+            return f"compiling {name} failed ({said})"
         side = Path(tmp, lib.name + ".sha256")
         side.write_text(_sha256(out) + "\n")
         os.replace(side, _sidecar(lib))  # the hash is in place before the library is

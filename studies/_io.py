@@ -113,14 +113,19 @@ def run_study(
         print(f"{ap.prog}: error: {e}", file=sys.stderr)
         sys.exit(2)
     except Exception as e:  # noqa: BLE001 - one line for a bug, the traceback with --debug
-        if debug:
+        # An interrupt that lands inside a C extension (CasADi's DM.__array__) comes out as a
+        # SystemError "returned a result with an exception set": it is the interrupt all the same.
+        if was_interrupted():
+            stopped = True
+        elif debug:
             raise
-        print(
-            f"{name}: internal error: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''} "
-            "(run again with --debug for the traceback)",
-            file=sys.stderr,
-        )
-        sys.exit(3)
+        else:
+            print(
+                f"{name}: internal error: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''} "
+                "(run again with --debug for the traceback)",
+                file=sys.stderr,
+            )
+            sys.exit(3)
     if stopped or was_interrupted():
         print(
             f"\n{name}: interrupted; "

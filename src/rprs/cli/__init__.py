@@ -60,6 +60,9 @@ def main(argv=None) -> int:
     except Exception as e:  # noqa: BLE001 - the one place that decides between exit 2 and exit 3
         from rprs.parallel import SchedulerError
 
+        if interrupted():  # an interrupt inside a C extension surfaces as a SystemError: it is the interrupt
+            return _failed(argv, c.INTERRUPTED, f"\n{name}: interrupted; nothing half-written was left")
+
         if isinstance(e, (c.UsageError, SchedulerError)):
             return _failed(argv, c.USAGE, f"{name}: error: {e}")
         text = str(e).splitlines()[0] if str(e) else ""
