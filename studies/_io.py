@@ -48,6 +48,11 @@ def markdown_table(df, floatfmt: str = ".4g") -> str:
     return "\n".join(lines) + "\n"
 
 
+def max_rel(a, b) -> float:
+    """The largest |a / b - 1| over two columns."""
+    return float((a / b - 1).abs().max())
+
+
 def run_study(
     main,
     doc: str,
@@ -64,7 +69,7 @@ def run_study(
     import argparse
     import sys
 
-    from rprs.runtime import EXIT_INTERRUPTED
+    from rprs.runtime import EXIT_INTERRUPTED, is_interrupt
     from rprs.runtime import interrupted as was_interrupted
 
     ap = argparse.ArgumentParser(
@@ -107,19 +112,14 @@ def run_study(
     stopped = False
     try:
         main(out, "quick" if quick else "full", **a)
-    except KeyboardInterrupt:
-        stopped = True
-    except SchedulerError as e:  # an address that does not answer is a bad argument: exit 2, before any work
-        print(f"{ap.prog}: error: {e}", file=sys.stderr)
-        sys.exit(2)
-    except Exception as e:  # noqa: BLE001 - one line for a bug, the traceback with --debug
-        # An interrupt that lands inside a C extension (CasADi's DM.__array__) comes out as a
-        # SystemError "returned a result with an exception set": it is the interrupt all the same.
-        if was_interrupted():
-            stopped = True
-        elif debug:
-            raise
-        else:
+    except (KeyboardInterrupt, Exception) as e:  # noqa: BLE001 - one line for a bug, the traceback with --debug
+        stopped = is_interrupt(e)
+        if not stopped:
+            if isinstance(e, SchedulerError):  # an address that does not answer is a bad argument: exit 2
+                print(f"{ap.prog}: error: {e}", file=sys.stderr)
+                sys.exit(2)
+            if debug:
+                raise
             print(
                 f"{name}: internal error: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''} "
                 "(run again with --debug for the traceback)",

@@ -56,6 +56,12 @@ def interrupted() -> bool:
     return _interrupted
 
 
+def is_interrupt(e: BaseException) -> bool:
+    """Whether ``e`` ends the run as an interrupt: a KeyboardInterrupt, or any exception after one (an
+    interrupt that lands inside a C extension, CasADi's DM.__array__, comes out as a SystemError)."""
+    return isinstance(e, KeyboardInterrupt) or _interrupted
+
+
 def exit_on_interrupt_hook() -> None:
     """Make an interrupt that escapes everything (even module imports) print one line and exit 130."""
     previous = sys.excepthook
@@ -82,21 +88,25 @@ def one_line_warnings(prog: str = "rprs") -> None:
     warnings.showwarning = show
 
 
+def _first_time(key) -> bool:
+    """True the first time ``key`` is seen in this process (``clear_memos`` forgets them)."""
+    if key in _warned:
+        return False
+    _warned.add(key)
+    return True
+
+
 def warn_once(key, message: str, category=UserWarning, stacklevel: int = 3) -> None:
     """Warn with ``message`` the first time ``key`` is seen in this process."""
-    if key in _warned:
-        return
-    _warned.add(key)
-    warnings.warn(message, category, stacklevel=stacklevel)
+    if _first_time(key):
+        warnings.warn(message, category, stacklevel=stacklevel)
 
 
 def say_once(key, message: str) -> None:
     """One line on stderr ("rprs: message") the first time ``key`` is seen in this process: what the
     toolkit did in the user's place (a cache moved aside, a slower fallback), not a warning to act on."""
-    if key in _warned:
-        return
-    _warned.add(key)
-    print(f"rprs: {message}", file=sys.stderr, flush=True)
+    if _first_time(key):
+        print(f"rprs: {message}", file=sys.stderr, flush=True)
 
 
 def memo(fn):

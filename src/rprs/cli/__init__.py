@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import sys
 
-from rprs.runtime import install_interrupt_handlers, interrupted, one_line_warnings
+from rprs.runtime import install_interrupt_handlers, interrupted, is_interrupt, one_line_warnings
 
 from . import _common as c
 
@@ -50,19 +50,16 @@ def main(argv=None) -> int:
         if interrupted():
             raise KeyboardInterrupt
         return code
-    except KeyboardInterrupt:
-        return _failed(argv, c.INTERRUPTED, f"\n{name}: interrupted; nothing half-written was left")
     except BrokenPipeError:  # the reader went away (| head): leave quietly, as any Unix tool does
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 128 + 13
-    except Exception as e:  # noqa: BLE001 - the one place that decides between exit 2 and exit 3
+    except (KeyboardInterrupt, Exception) as e:  # noqa: BLE001 - the one place that decides the exit code
         from rprs.parallel import SchedulerError
 
-        if interrupted():  # an interrupt inside a C extension surfaces as a SystemError: it is the interrupt
+        if is_interrupt(e):
             return _failed(argv, c.INTERRUPTED, f"\n{name}: interrupted; nothing half-written was left")
-
         if isinstance(e, (c.UsageError, SchedulerError)):
             return _failed(argv, c.USAGE, f"{name}: error: {e}")
         text = str(e).splitlines()[0] if str(e) else ""
