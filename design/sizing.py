@@ -774,13 +774,16 @@ def max_orientation_scale(make_task, *, tol: float = 0.005, hi: float = 1.0, pro
 
     ``make_task(k)`` builds the task at scale k. Returns (k, SizingResult at k), or
     (None, the result at 0) when not even k = 0 admits a design. Each step asks the GA
-    for any certified design (``stop_when_feasible``).
+    for any certified design (``stop_when_feasible``). ``progress`` gets each step after
+    k = 0, from ``hi`` on: its ``orientation_scale``, ``certified`` and ``result``.
     """
     opts = {**opts, "relax": False, "stop_when_feasible": True}
     at0 = optimize(make_task(0.0), **opts)
     if not at0.certified:
         return None, at0
     top = optimize(make_task(hi), **opts)
+    if progress:
+        progress({"orientation_scale": hi, "certified": top.certified, "result": top})
     if top.certified:
         return hi, top
     lo, best = 0.0, at0
@@ -788,7 +791,7 @@ def max_orientation_scale(make_task, *, tol: float = 0.005, hi: float = 1.0, pro
         mid = 0.5 * (lo + hi)
         res = optimize(make_task(mid), **opts)
         if progress:
-            progress({"orientation_scale": mid, "certified": res.certified})
+            progress({"orientation_scale": mid, "certified": res.certified, "result": res})
         if res.certified:
             lo, best = mid, res
         else:

@@ -39,7 +39,7 @@ from rprs.dynamics.paths import Circle, Polygon
 from rprs.parallel import open_executor
 
 from . import table4 as table4_study
-from ._io import markdown_table, pyplot, run_study, save_figure, write_text
+from ._io import markdown_table, max_rel, pyplot, run_study, save_figure, write_text
 from .table4 import PAPER
 
 POLYGON_PAPER = {k: v for k, v in PAPER.items() if k[0] == "polygon"}  # our circle is scaled
@@ -109,11 +109,13 @@ def frontier(b: dict, ex) -> tuple[pd.DataFrame, dict]:
     k_max, at_max = max_orientation_scale(circle_task, tol=b["tol"], progress=show, **opts)
     if k_max is None:
         raise RuntimeError(f"not even the circle at orientation scale 0 admits a design: {at_max.message}")
-    # The bisection's upper bracket: its GA found nothing there. The same run again says which limits it could not meet.
-    past = min(
-        [h["orientation_scale"] for h in steps if not h["certified"] and h["orientation_scale"] > k_max], default=1.0
-    )
-    beyond = optimize(circle_task(past), relax=False, stop_when_feasible=True, **opts)
+    # The bisection's upper bracket: its GA found nothing there, and its result says which limits it could not meet.
+    fails = [h for h in steps if not h["certified"] and h["orientation_scale"] > k_max]
+    if fails:
+        upper = min(fails, key=lambda h: h["orientation_scale"])
+        past, beyond = upper["orientation_scale"], upper["result"]
+    else:  # every scale up to the top admits a design: the top's own result
+        past, beyond = k_max, at_max
     bisection_s = time.perf_counter() - t0
     if b["step"] is None:
         scales = np.linspace(0.0, k_max, 3)
@@ -350,7 +352,7 @@ def table4_lines(df: pd.DataFrame, scale: float) -> list[str]:
         )
         both = ours.pivot_table(index=["controller", "mode"], columns="plant", values="kappa_rms_mm")
         if ours.completed.all() and len(both):
-            gap = float((both["mujoco"] / both["casadi"] - 1).abs().max())
+            gap = max_rel(both["mujoco"], both["casadi"])
             out.append(
                 f"  - On the certified design MuJoCo's kappa_rms is within {100 * gap:.3f} % of the CasADi "
                 "plant's in every case: a joint-actuated plant runs what the task-space plant runs."
