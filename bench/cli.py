@@ -111,16 +111,15 @@ def main():
     try:
         for name, argv in commands.items():
             wall, out = _process([str(a) for a in argv], args.repeat)
+            # simulate reports its loop's own time, measured inside that process; the others' cores run here.
+            core = json.loads(out)["seconds"] if name == "simulate" else _best(cores[name], args.repeat)
+            verdict = ""
             if name == "simulate":
-                core = json.loads(out)["seconds"]  # the loop's own time, measured inside that process
                 target = 1.5 * core + floor
                 verdict = f"<= 1.5 x loop + import = {target:.2f} s: {'met' if wall <= target else 'NOT met'}"
-            else:
-                core = _best(cores[name], args.repeat)
-                verdict = ""
-            if name == "optimize":
+            elif name == "optimize":
                 verdict = "<= 5 s: " + ("met" if wall <= 5 else "NOT met")
-            if name == "fk":
+            elif name == "fk":
                 us = core / len(Q) * 1e6
                 verdict = f"fk_track {us:.1f} us a sample of {len(Q)} <= 20 us: {'met' if us <= 20 else 'NOT met'}"
             print(f"  {name:18s} {wall:8.2f}s {core:8.3f}s {wall / core:6.1f}x  {verdict}")

@@ -167,13 +167,15 @@ def prepare(specs) -> None:
     """
     import warnings
 
+    from rprs.parallel import _quiet_worker
+
     kinds: dict[tuple[str, tuple[float, ...], bool], RunSpec] = {}
     for s in specs:
         kinds.setdefault((s.plant, tuple(s.geometry.psi), bool(s.disturbances.external)), s)
     for s in kinds.values():
         try:
-            with warnings.catch_warnings():  # as quiet as the workers are (parallel._quiet_worker)
-                warnings.filterwarnings("ignore", message="platform inertia")
+            with warnings.catch_warnings():  # as quiet as the workers are
+                _quiet_worker()
                 run_one(replace(s, duration=TS, keep_every=1))
         except Exception:  # noqa: BLE001 - the run itself says what is wrong with it
             pass

@@ -77,7 +77,7 @@ class FrontPoint:
 
     @property
     def geometry(self) -> Geometry:
-        return Geometry(float(self.x[0]), float(self.x[1]), float(self.x[2]))
+        return _geometry(self.x)
 
     def as_dict(self) -> dict:
         return {
@@ -129,7 +129,11 @@ class ParetoResult:
             "method": "nsga2",
             "seed": self.seed,
             "units": {k: UNITS[k] for k in self.objectives},
-        } | ({"efforts": self.efforts.describe()} if self.efforts is not None and self.efforts.needs_efforts else {})
+        } | ({"efforts": e} if (e := self._efforts()) else {})
+
+    def _efforts(self) -> dict | None:
+        """The bounds, payload and friction the front's efforts assumed; None when it took none."""
+        return self.efforts.describe() if self.efforts is not None and self.efforts.needs_efforts else None
 
     def save(self, folder) -> list:
         """front.csv, a design file a point (design_00.json, ...) and front.png, written atomically."""
@@ -155,9 +159,8 @@ class ParetoResult:
         ]
         paths = [write_text(folder / "front.csv", pd.DataFrame(rows).to_csv(index=False))]
         certified_for = None if self.task is None else self.task.describe()
-        if certified_for is not None and self.efforts is not None and self.efforts.needs_efforts:
-            # The bounds, payload and friction the efforts assumed; each point's peaks are its objectives.
-            certified_for["efforts"] = self.efforts.describe()
+        if certified_for is not None and (e := self._efforts()):
+            certified_for["efforts"] = e  # each point's peaks are its objectives
         for i, p in enumerate(self.front):
             f = DesignFile(
                 p.geometry,

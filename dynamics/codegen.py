@@ -316,6 +316,11 @@ def shared_library(functions: list[ca.Function], name: str, sources=(), flags=()
         loaded = _load(lib, functions)
         if loaded is None:
             return f"the freshly compiled {lib.name} does not load"
+    return _register(key, name, lib, portable, loaded, start, cached)
+
+
+def _register(key: str, name: str, lib: Path, portable: str, loaded, start: float, cached: bool):
+    """Keep a loaded library for this process (and for shipping to workers); log its time."""
     COMPILE_LOG[name] = (time.perf_counter() - start, cached)
     _loaded[key] = loaded
     _files[key] = (lib, portable)
@@ -345,10 +350,7 @@ def _from_shipped(portable: str, functions, name: str, start: float):
         notice(("shipped", str(lib)), f"the shipped library {lib.name} does not load here; building this process's own")
         del _shipped[portable]
         return None
-    COMPILE_LOG[name] = (time.perf_counter() - start, True)
-    _loaded[key] = loaded
-    _files[key] = (lib, portable)
-    return loaded, lib
+    return _register(key, name, lib, portable, loaded, start, True)
 
 
 def c_library(source: bytes, name: str, extra: dict[str, bytes] | None = None, flags: list[str] = CFLAGS) -> Path:

@@ -28,9 +28,9 @@ from typing import Any, cast
 
 import numpy as np
 
-from .kinematics import MATH as kin_math
-from .kinematics import NUMPY as kin_numpy
-from .kinematics import _batch, home_det_constant, leg_kernel, s_of_det
+from .kinematics import MATH as _MATH
+from .kinematics import NUMPY as _NUMPY
+from .kinematics import _assemble, _batch, home_det_constant, leg_kernel, s_of_det
 from .params import Geometry
 
 # Newton polishes to TOL (max |IK(mu) - q|, rad or m) and accepts a pose at TOL_OK.
@@ -117,8 +117,6 @@ def _wrap(a):
 
 # ----------------------------------------------------------------------------- residual and Jacobian
 
-_MATH, _NUMPY = kin_math, kin_numpy
-
 
 def _core(mu, q, lean, geom: Geometry, o, jac: bool):
     """IK(mu) - q on the branch d_i = rho_i + lean_i w_i, its Jacobian, and each leg's rho, h and w^2.
@@ -172,12 +170,7 @@ def _evaln(mu: np.ndarray, q: np.ndarray, lean, geom: Geometry, jac: bool = True
         Fa = np.empty((n, 6))
         for k in range(6):
             Fa[:, k] = F[k]
-        Ja = None
-        if jac:
-            Ja = np.empty((n, 6, 6))
-            for i in range(6):
-                for k in range(6):
-                    Ja[:, i, k] = J[i][k]
+        Ja = _assemble(J, (n,)) if jac else None
     rho, h, w2 = np.stack(rho, axis=-1), np.stack(h, axis=-1), np.stack(w2, axis=-1)
     defined = cast(np.ndarray, (w2 > 0).all(axis=-1) & (rho > 0).all(axis=-1) & np.isfinite(Fa).all(axis=-1))
     return _Batch(Fa, Ja, rho, h, np.asarray(r33) + np.zeros(n), defined)
@@ -350,7 +343,7 @@ def _modes_n(mu: np.ndarray, q: np.ndarray, geom: Geometry, ev: _Batch | None = 
 def _mode1(mu, q, geom: Geometry, J=None):
     """Mode code and s of one pose (floats); J, if given, is J at mu on the branch lean = (1, 1, 1)."""
     mu, q = [float(x) for x in mu], [float(x) for x in q]
-    ev = _eval1(mu, q, (1.0, 1.0, 1.0), geom)
+    ev = _eval1(mu, q, (1.0, 1.0, 1.0), geom, jac=J is None)  # a J given is not computed again
     if ev is None:
         return -1, -math.inf
     det = float(np.linalg.det(np.asarray(ev[1] if J is None else J, dtype=float)))

@@ -22,8 +22,6 @@ import numpy as np
 
 from .params import PSI, Geometry, GeometryBatch, ReachLimits
 
-_NP = SimpleNamespace(cos=np.cos, sin=np.sin, atan2=np.arctan2, sqrt=np.sqrt)
-
 LIMIT_NAMES = ("elevation", "clearance", "stroke", "singularity")
 # Per-leg and per-pose margins that ``margins`` returns, and the limit each belongs to.
 MARGIN_KEYS = {
@@ -42,7 +40,7 @@ def _ops(x):
         import casadi as ca
 
         return SimpleNamespace(cos=ca.cos, sin=ca.sin, atan2=ca.atan2, sqrt=ca.sqrt)
-    return _NP
+    return NUMPY
 
 
 def rotation_entries(alpha, beta, gamma):

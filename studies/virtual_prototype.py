@@ -20,7 +20,7 @@ from rprs.control import CONTROLLERS, Disturbances, RunSpec, path, run_batch
 from rprs.dynamics.params import DESIGNS
 from rprs.parallel import open_executor
 
-from ._io import markdown_table, run_study, write_text
+from ._io import markdown_table, max_rel, run_study, write_text
 
 CASES = (("vp", "polygon", 1.0), ("vp", "circle", 0.2), ("paper-W3", "circle", 1.0))
 MODES = (("deterministic", Disturbances.off()), ("with noise", Disturbances()))
@@ -47,18 +47,13 @@ def _specs(duration):
     return out
 
 
-def _max_rel(a, b) -> float:
-    """The largest |a / b - 1| over two columns."""
-    return float((a / b - 1).abs().max())
-
-
 def _summary(df: pd.DataFrame) -> list[str]:
     """What the table shows, read off it."""
     vp = df[df.design == "vp"]
     done = vp[vp.mujoco_completed]
     lines = [
         f"- On vp, MuJoCo completed {len(done)} of {len(vp)} runs; over those, kappa_rms differs from the "
-        f"CasADi plant's by at most {100 * _max_rel(done.kappa_rms_mujoco_mm, done.kappa_rms_casadi_mm):.2f} %,"
+        f"CasADi plant's by at most {100 * max_rel(done.kappa_rms_mujoco_mm, done.kappa_rms_casadi_mm):.2f} %,"
         f" the pose by at most {float(done.max_position_difference_mm.max()):.3f} mm and "
         f"{float(done.max_orientation_difference_deg.max()):.4f} deg, and the chain stays closed to "
         f"{float(done.max_constraint_violation_m.max()):.2g} m."
