@@ -13,10 +13,13 @@
 - ``rprs_<c>.json``, the manifest: the constants in machine-readable form and the SHA-256 of the
   sources, which ``load_law`` reads back before it trusts them.
 
-``load_law`` builds the sources with the system's C compiler into a shared library (cached like
-the model's, keyed by a hash of the sources), loads it with ctypes and returns an object with
-``reset()`` and ``step(mu_m, dmu_m, ref) -> (tau_c, eta_hat)`` that ``harness.simulate(law=...)``
-runs in place of the built-in law.
+``load_law`` reads the sources through descriptors it checked (the folder and each file it reads
+are the user's own, or root's, and nobody else can write them), builds those bytes with the system's
+C compiler into a shared library (cached like the model's, keyed by a hash of the sources), loads it
+with ctypes and returns an object with ``reset()`` and ``step(mu_m, dmu_m, ref) -> (tau_c, eta_hat)``
+that ``harness.simulate(law=...)`` runs in place of the built-in law. Its sizes are the library's own
+(``rprs_<c>_n_state()``); a manifest that says otherwise is refused. ``simulate_isolated`` runs such a
+simulation in a child process, so that a law that crashes ends in ``LawCrashed``, not in a signal.
 
 The C law is the built-in one with the constants substituted, so the two agree to rounding:
 CasADi folds the constant parts of the graph once at export, where the built-in law computes
@@ -40,8 +43,11 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import errno
 import hashlib
 import math
+import os
+import stat
 import threading
 from collections import Counter
 from dataclasses import dataclass
@@ -54,11 +60,16 @@ from rprs.dynamics.params import DESIGNS, INERTIA_FIELDS, TABLE2, Geometry, Iner
 
 from .laws import CONTROLLERS, N_STATE, TS, Gains, control_law
 
-FORMAT = "rprs-controller/1"
+FORMAT = "rprs-controller/2"  # /2: the library states its own sizes (rprs_<c>_n_state, rprs_<c>_sz_w)
 S_SINGULAR = 1e-6  # |s| below this: J is singular for the effort map (rho ~ tau / s would exceed 1e6 x tau)
 STATUS = {0: "ok", 1: "bad_input", 2: "singular", 3: "not_finite"}
 REFERENCE = "reference.csv"
 REFERENCE_STEPS = 2000
+# The files a folder of exports holds once, the last export's (its example, its build, its reference).
+SHARED_NAMES = ("Makefile", "example.c", REFERENCE, "example", "example.o")
+# reference.csv holds a row of 36 numbers a step (about 0.9 kB), built in memory and read whole into a
+# static array by example.c: 120 000 steps (the whole polygon at 1 ms) is about 100 MB of it.
+MAX_REFERENCE_STEPS = 120_000
 # The flags the shared library is built with: those the header promises, less -Werror (another
 # compiler's new warning must not stop a simulation), plus what a shared library needs.
 LIB_FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-fPIC", "-shared"]
@@ -78,6 +89,16 @@ def _check(controller: str, Ts: float) -> None:
         raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
     if not (math.isfinite(Ts) and 1e-6 <= Ts <= 0.1):
         raise ValueError(f"Ts must be a control period within [1 us, 100 ms], got {Ts}")
+
+
+def check_steps(steps: int) -> None:
+    """Refuse (ValueError, with the bound and its reason) a recorded reference of other than 1 to
+    ``MAX_REFERENCE_STEPS`` steps."""
+    if not 1 <= steps <= MAX_REFERENCE_STEPS:
+        raise ValueError(
+            f"--steps {steps}: the recorded reference run has 1 to {MAX_REFERENCE_STEPS} steps (the whole "
+            "polygon at 1 ms): reference.csv takes about 0.9 kB a step, and example.c reads it into memory whole"
+        )
 
 
 def law_function(
@@ -343,6 +364,11 @@ int rprs_{c}_step(const double mu_meas[6], const double dmu_meas[6], const doubl
  * commanded acceleration (m/s^2 x3, rad/s^2 x3); zero for CTC and PCWO. */
 void rprs_{c}_eta(const double state[RPRS_{C}_N_STATE], double eta[6]);
 
+/* The sizes this library was built with, RPRS_{C}_N_STATE and RPRS_{C}_SZ_W: a loader allocates the
+ * state from these ('rprs simulate --controller-lib' does), never from a manifest. */
+int rprs_{c}_n_state(void);
+int rprs_{c}_sz_w(void);
+
 #ifdef __cplusplus
 }}
 #endif
@@ -416,6 +442,10 @@ void rprs_{c}_eta(const double state[RPRS_{C}_N_STATE], double eta[6]) {{
   res[0] = eta;
   {obs.name()}(arg, res, 0, rprs_{c}_w, 0);
 }}
+
+int rprs_{c}_n_state(void) {{ return RPRS_{C}_N_STATE; }}
+
+int rprs_{c}_sz_w(void) {{ return RPRS_{C}_SZ_W; }}
 """
 
 
@@ -639,7 +669,7 @@ def generate(
     Raises
     ------
     ValueError
-        For a bad controller, Ts or estimate scale.
+        For a bad controller, Ts, estimate scale or number of steps (see ``check_steps``).
     ReachError
         When the recording path's start pose is not a pose of the design.
     RecordError
@@ -650,6 +680,7 @@ def generate(
     from rprs import __version__
 
     _check(controller, Ts)
+    check_steps(steps)
     c = controller
     p_hat = inertia.scaled(estimate_scale).vector()
     law = law_function(c, geom, p_hat, gains, Ts)
@@ -688,77 +719,211 @@ def generate(
     return files, manifest
 
 
+def _export_names(c: str) -> tuple[str, ...]:
+    """What an export of ``c`` writes (its law's sources, its manifest) and what its Makefile builds."""
+    return (f"rprs_{c}.c", f"rprs_{c}.h", f"rprs_{c}.json", f"rprs_{c}.o", f"librprs_{c}.so")
+
+
+def check_export_dir(out) -> list[str]:
+    """Check that ``out`` is new, empty or an earlier export, which ``export_controller`` replaces whole.
+
+    Returns the files of the other controllers' laws exported into it (sources and manifests),
+    which the new export keeps.
+
+    Raises
+    ------
+    ValueError
+        When ``out`` is not a folder, or holds anything an export did not write or build: replacing
+        the folder would delete it.
+    """
+    out = Path(out)
+    if not out.exists():
+        return []
+    if not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a folder")
+    known = {*SHARED_NAMES, *(n for c in CONTROLLERS for n in _export_names(c))}
+    foreign = sorted(p.name for p in out.iterdir() if p.name not in known or p.is_symlink() or not p.is_file())
+    if foreign:
+        raise ValueError(
+            f"--out {out} holds {', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}, which no export "
+            "wrote; an export replaces its folder whole: give a new or empty folder, or an earlier export's"
+        )
+    return [
+        name
+        for c in CONTROLLERS
+        if (out / f"rprs_{c}.json").is_file()
+        for name in _export_names(c)[:3]
+        if (out / name).is_file()
+    ]
+
+
 def export_controller(out, controller: str, geom: Geometry, **kwargs) -> Export:
     """Generate the standalone C of a controller into the folder ``out`` (created if needed).
 
-    The old manifest goes first and the new one is written last, so a folder whose export was
-    interrupted holds no manifest of this controller, and is never loaded.
+    The folder is written whole beside ``out`` and put in its place only when complete
+    (``rprs.files.staged_dir``): an export that fails leaves an earlier one as it was, and no folder
+    where there was none. The laws of other controllers exported into ``out`` are kept; everything
+    else of an earlier export (its Makefile's builds included) is replaced. The files and the folder
+    are not writable by group or others, as ``load_law`` requires.
 
     Parameters
     ----------
-    out : folder to write into; existing files of the same names are replaced
+    out : folder to write into: new, empty or an earlier export (see ``check_export_dir``)
     controller : "ctc", "pcwo" or "pc"
     geom : the design
     **kwargs : estimate_scale, inertia (the design's true inertia, which the estimate scales),
         gains, Ts (s), design (its name for the header), path and steps (the recorded reference)
         of ``generate``
     """
-    from rprs.files import write_text
+    from rprs.files import staged_dir, write_bytes
     from rprs.jsonout import dumps
 
-    files, manifest = generate(controller, geom, **kwargs)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / f"rprs_{controller}.json").unlink(missing_ok=True)
-    for name, text in files.items():
-        write_text(out / name, text)
+    keep = [name for name in check_export_dir(out) if not name.startswith(f"rprs_{controller}.")]
+    files, manifest = generate(controller, geom, **kwargs)
     name = f"rprs_{controller}.json"
-    write_text(out / name, dumps(manifest, indent=2) + "\n")
-    return Export(out, [*files, name], manifest)
+    files = {**files, name: dumps(manifest, indent=2) + "\n"}
+    with staged_dir(out) as tmp:
+        for kept in keep:
+            write_bytes(tmp / kept, (out / kept).read_bytes())
+        for written, text in files.items():
+            write_bytes(tmp / written, text.encode())  # the bytes the manifest's hashes are of
+        for p in tmp.iterdir():
+            _private_mode(p)
+    _private_mode(out)
+    return Export(out, list(files), manifest)
+
+
+def _private_mode(path: Path) -> None:
+    """Take away group and other write permission, which ``load_law`` refuses (a umask of 002 grants it)."""
+    mode = stat.S_IMODE(os.stat(path).st_mode)
+    if mode & (stat.S_IWGRP | stat.S_IWOTH):
+        os.chmod(path, mode & ~(stat.S_IWGRP | stat.S_IWOTH))
 
 
 # ----------------------------------------------------------------------------- load
 
 
-def read_manifest(folder, controller: str) -> dict:
-    """The manifest of ``controller``'s law in ``folder``, checked against its sources.
+def _trusted(fd: int, path: Path, is_dir: bool = False) -> None:
+    """Refuse (ValueError naming ``path``) what the open descriptor ``fd`` shows unless it is a regular file
+    (or a folder) of this user's or root's that neither its group nor others can write: its C is built and run."""
+    st = os.fstat(fd)
+    if not (stat.S_ISDIR if is_dir else stat.S_ISREG)(st.st_mode):
+        raise ValueError(f"{path} is not a {'folder' if is_dir else 'regular file'}: export the law again")
+    if st.st_uid not in (os.geteuid(), 0):
+        raise ValueError(
+            f"{path} belongs to another user (uid {st.st_uid}): only your own exported laws (or root's) are built "
+            "and run; export it yourself"
+        )
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        who = "others" if st.st_mode & stat.S_IWOTH else "its group"
+        raise ValueError(
+            f"{path} is writable by {who} (mode {stat.S_IMODE(st.st_mode):o}): its C could be changed before it "
+            f"is built; 'chmod go-w {path}' if it is yours"
+        )
+
+
+def _read_trusted(dir_fd: int, folder: Path, name: str) -> bytes | None:
+    """The bytes of ``name`` in the open folder, read through the descriptor that was checked; None if absent."""
+    flags = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0)  # a FIFO must not block
+    try:
+        fd = os.open(name, flags, dir_fd=dir_fd)
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise ValueError(f"{folder / name} is a symbolic link: only the export's own files are built") from None
+        raise ValueError(f"cannot read {folder / name}: {e.strerror or e}") from None
+    with os.fdopen(fd, "rb") as f:
+        _trusted(f.fileno(), folder / name)
+        return f.read()
+
+
+def _manifest_problem(m: dict, c: str) -> str | None:
+    """What is wrong with the fields of a manifest that the loader uses, or None."""
+
+    def real(x) -> bool:
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+    sources = {f"rprs_{c}.c", f"rprs_{c}.h"}
+    files = m.get("files")
+    if not isinstance(files, dict) or set(files) != sources or not all(isinstance(v, str) for v in files.values()):
+        return f"'files' must give the SHA-256 of {' and '.join(sorted(sources))}, and nothing else"
+    for key in ("Ts", "estimate_scale"):
+        if not real(m.get(key)):
+            return f"{key!r} is not a finite number"
+    gains = m.get("gains")
+    if not isinstance(gains, dict) or set(gains) != set(APPLIES[c]) or not all(map(real, gains.values())):
+        return f"'gains' must give {', '.join(APPLIES[c])} as finite numbers"
+    p_hat = m.get("p_hat")
+    if not isinstance(p_hat, list) or len(p_hat) != len(INERTIA_FIELDS) or not all(map(real, p_hat)):
+        return f"'p_hat' must be {len(INERTIA_FIELDS)} finite numbers"
+    return None
+
+
+def read_export(folder, controller: str) -> tuple[dict, dict[str, bytes]]:
+    """The manifest of ``controller``'s law in ``folder`` and its sources' bytes, checked against each other.
+
+    The folder is opened once and every file is read through a descriptor that was checked (the
+    user's own or root's, writable by nobody else; no symbolic link), so the bytes returned are the
+    bytes that were checked: build these, not the files again.
 
     Raises
     ------
     ValueError
-        When the folder holds no export of that controller (naming what it holds), the manifest
-        is not one, or a source no longer matches it.
+        When the folder or a file is not to be trusted (naming it), the folder holds no export of
+        that controller (naming what it holds), the manifest is not one, or a source no longer
+        matches it.
     """
     from rprs.jsonout import loads_strict
 
     folder = Path(folder)
-    if not folder.is_dir():
-        raise ValueError(f"--controller-lib {folder}: no such folder; write one with 'rprs export-controller'")
-    path = folder / f"rprs_{controller}.json"
-    if not path.exists():
-        held = sorted(p.stem.removeprefix("rprs_") for p in folder.glob("rprs_*.json"))
-        what = f"the {', '.join(held)} law" if held else "no exported law"
-        raise ValueError(
-            f"{folder} holds {what}, not the {controller} law: export it with "
-            f"'rprs export-controller --controller {controller} --out {folder}'"
-        )
     try:
-        m = loads_strict(path.read_text())
-    except (OSError, ValueError) as e:
-        raise ValueError(f"{path} is not a readable manifest ({e})") from None
-    if not isinstance(m, dict) or m.get("format") != FORMAT or m.get("controller") != controller:
-        raise ValueError(f"{path} is not a manifest of the {controller} law ({FORMAT})")
-    for name, digest in m.get("files", {}).items():
-        try:
-            ok = _sha((folder / name).read_text()) == digest
-        except OSError:
-            ok = False
-        if not ok:
+        dir_fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | getattr(os, "O_CLOEXEC", 0))
+    except OSError:
+        raise ValueError(
+            f"--controller-lib {folder}: no such folder; write one with 'rprs export-controller'"
+        ) from None
+    try:
+        _trusted(dir_fd, folder, is_dir=True)
+        path = folder / f"rprs_{controller}.json"
+        text = _read_trusted(dir_fd, folder, path.name)
+        if text is None:
+            held = sorted(n[5:-5] for n in os.listdir(dir_fd) if n.startswith("rprs_") and n.endswith(".json"))
+            what = f"the {', '.join(held)} law" if held else "no exported law"
             raise ValueError(
-                f"{folder / name} is missing or was changed since it was exported: its constants are "
-                "no longer those of the manifest; export it again"
+                f"{folder} holds {what}, not the {controller} law: export it with "
+                f"'rprs export-controller --controller {controller} --out {folder}'"
             )
-    return m
+        try:
+            m = loads_strict(text.decode())
+        except ValueError as e:
+            raise ValueError(f"{path} is not a readable manifest ({e})") from None
+        fmt = m.get("format") if isinstance(m, dict) else None
+        if isinstance(fmt, str) and fmt.startswith("rprs-controller/") and fmt != FORMAT:
+            raise ValueError(f"{path} is of format {fmt}, this rprs reads {FORMAT}: export the law again")
+        if fmt != FORMAT or m.get("controller") != controller:
+            raise ValueError(f"{path} is not a manifest of the {controller} law ({FORMAT})")
+        problem = _manifest_problem(m, controller)
+        if problem:
+            raise ValueError(f"{path}: {problem}; export the law again")
+        sources = {}
+        for name, digest in m["files"].items():
+            data = _read_trusted(dir_fd, folder, name)
+            if data is None or hashlib.sha256(data).hexdigest() != digest:
+                raise ValueError(
+                    f"{folder / name} is missing or was changed since it was exported: its constants are "
+                    "no longer those of the manifest; export it again"
+                )
+            sources[name] = data
+    finally:
+        os.close(dir_fd)
+    return m, sources
+
+
+def read_manifest(folder, controller: str) -> dict:
+    """The manifest of ``controller``'s law in ``folder``, checked against its sources (see ``read_export``)."""
+    return read_export(folder, controller)[0]
 
 
 def _same_design(m: dict, geom: Geometry) -> bool:
@@ -775,21 +940,36 @@ class ExportedLaw:
 
     ``step(mu_m, dmu_m, ref) -> (tau_c, eta_hat)``: eta_hat = Gamma Z before the step's update,
     as the built-in law reports it. Each step's return code is kept (``last_status``, and a count
-    per code name in ``status_counts``), with its joint efforts ``last_rho``.
+    per code name in ``status_counts``), with its joint efforts ``last_rho``. ``sizes`` are the
+    library's own (``rprs_<c>_n_state()``, ``rprs_<c>_sz_w()``), and the state is allocated from them,
+    never from the manifest; ``folder`` is where it was exported (None if not known).
     """
 
     _locks: dict[str, threading.Lock] = {}
 
-    def __init__(self, lib: Path, manifest: dict):
+    def __init__(self, lib: Path, manifest: dict, folder=None):
         self.manifest = manifest
         self.controller, self.Ts = manifest["controller"], float(manifest["Ts"])
         self.gains = Gains(**manifest["gains"])
         self.library = lib
+        self.folder = None if folder is None else Path(folder)
         self._dll = ctypes.CDLL(str(lib))
         # dlopen gives every loader of one file the same static work array: one call at a time.
         self._lock = self._locks.setdefault(str(lib), threading.Lock())
-        n = int(manifest["sizes"]["n_state"])
         c = self.controller
+        self.sizes = {}
+        for key in ("n_state", "sz_w"):
+            try:
+                fn = getattr(self._dll, f"rprs_{c}_{key}")
+            except AttributeError:
+                raise ValueError(
+                    f"{lib.name} does not state its sizes (rprs_{c}_{key}): export the law again"
+                ) from None
+            fn.argtypes, fn.restype = [], ctypes.c_int
+            self.sizes[key] = int(fn())
+        n = self.sizes["n_state"]
+        if n != N_STATE:  # rprs_<c>_eta reads E and Z, 12 doubles, whatever the library says
+            raise ValueError(f"{lib.name} has a state of {n} doubles, not the law's {N_STATE} (E, Z): export it again")
         # Raw pointers, with the shapes checked in step(): ndpointer's checks would cost more than the law.
         self._step = getattr(self._dll, f"rprs_{c}_step")
         self._step.argtypes = [ctypes.c_void_p] * 6
@@ -833,13 +1013,18 @@ class ExportedLaw:
 
 
 def build_library(folder, controller: str) -> Path:
-    """Compile the exported sources of ``folder`` into a shared library (cached by their hash); its path."""
+    """Compile the exported sources of ``folder`` into a shared library (cached by their hash); its path.
+
+    The sources are read and checked by ``read_export``, and those bytes are what is compiled.
+    """
+    return _build(read_export(folder, controller)[1], controller)
+
+
+def _build(sources: dict[str, bytes], controller: str) -> Path:
     from rprs.dynamics import codegen
 
-    folder = Path(folder)
-    source = (folder / f"rprs_{controller}.c").read_bytes()
-    header = {f"rprs_{controller}.h": (folder / f"rprs_{controller}.h").read_bytes()}
-    return codegen.c_library(source, f"rprs_{controller}_exported", header, LIB_FLAGS)
+    header = {f"rprs_{controller}.h": sources[f"rprs_{controller}.h"]}
+    return codegen.c_library(sources[f"rprs_{controller}.c"], f"rprs_{controller}_exported", header, LIB_FLAGS)
 
 
 def load_law(folder, controller: str, geom: Geometry, *, Ts: float = TS, p_hat=None) -> ExportedLaw:
@@ -847,7 +1032,8 @@ def load_law(folder, controller: str, geom: Geometry, *, Ts: float = TS, p_hat=N
 
     Parameters
     ----------
-    folder : what ``rprs export-controller --out`` wrote
+    folder : what ``rprs export-controller --out`` wrote; it and the files read from it must be the
+        user's own (or root's) and writable by nobody else
     controller : the controller the simulation runs; the folder must hold its law
     geom : the simulation's design; the law must have been exported for it
     Ts : the simulation's control period, s; the law's must be the same
@@ -857,13 +1043,14 @@ def load_law(folder, controller: str, geom: Geometry, *, Ts: float = TS, p_hat=N
     Raises
     ------
     ValueError
-        When the folder holds no such law, or it was exported for another controller, design,
-        period or estimate (the message says which, and what to do).
+        When the folder or a file in it is not to be trusted, the folder holds no such law, it
+        was exported for another controller, design, period or estimate, or its manifest's sizes
+        are not the library's (the message says which, and what to do).
     RuntimeError
         When there is no C compiler, or the sources do not compile.
     """
     _check(controller, Ts)
-    m = read_manifest(folder, controller)
+    m, sources = read_export(folder, controller)
     if not _same_design(m, geom):
         raise ValueError(
             f"{folder} holds the {controller} law of design {m.get('design')} "
@@ -878,24 +1065,155 @@ def load_law(folder, controller: str, geom: Geometry, *, Ts: float = TS, p_hat=N
     if p_hat is not None and not np.allclose(m["p_hat"], np.asarray(p_hat, dtype=float), rtol=1e-12, atol=0):
         raise ValueError(
             f"{folder} holds a law whose model estimate is {m['estimate_scale']:g} x the inertia of "
-            f"{m['design']}, not this simulation's: simulate with --estimate-scale "
+            f"{m.get('design')}, not this simulation's: simulate with --estimate-scale "
             f"{m['estimate_scale']:g} and the inertia it was exported with, or export it again"
         )
-    lib = build_library(folder, controller)
+    lib = _build(sources, controller)
     try:
-        return ExportedLaw(lib, m)
+        law = ExportedLaw(lib, m, folder)
     except OSError as e:  # a library that passed its checks yet does not load: build it once more
         from rprs.dynamics import codegen
 
         codegen.notice(
             ("bad", str(lib)), f"{lib.name} in the cache does not load ({e}); moved aside, compiling it again"
         )
-        codegen._move_aside(lib)
-        lib = build_library(folder, controller)
+        codegen.move_aside(lib)
+        lib = _build(sources, controller)
         try:
-            return ExportedLaw(lib, m)
+            law = ExportedLaw(lib, m, folder)
         except OSError as e2:
             raise RuntimeError(f"the freshly built {lib} does not load ({e2})") from None
+    if m.get("sizes") != law.sizes:
+        raise ValueError(
+            f"{Path(folder) / f'rprs_{controller}.json'} gives the sizes {m.get('sizes')}, but the library built "
+            f"from its sources has {law.sizes}: the manifest was changed since it was exported; export it again"
+        )
+    return law
+
+
+# ----------------------------------------------------------------------------- a run in a child process
+
+
+class LawCrashed(RuntimeError):
+    """The child process that ran an external law ended without a result: the law crashed (a signal)."""
+
+
+def simulate_isolated(path, controller: str, geom: Geometry, *, law: ExportedLaw, **kwargs):
+    """``harness.simulate(path, controller, geom, law=law, **kwargs)`` in a child process, for C that may crash.
+
+    The child is a fork of this process, so it runs the same code on the same state, and the
+    numbers are those of the same call made here. Its result (or the exception it raised) comes
+    back here, and so do the law's ``status_counts``, last step and state.
+
+    Raises
+    ------
+    LawCrashed
+        When the child dies of a signal (a fault in the law's C: SIGSEGV, SIGBUS, SIGFPE, ...) or
+        ends without a result.
+    Whatever ``harness.simulate`` raises in the child (ReachError, ValueError, KeyboardInterrupt).
+    """
+    from .harness import simulate
+
+    def run():
+        res = simulate(path, controller, geom, law=law, **kwargs)
+        return res, law.status_counts, law.last_status, law.last_rho, law.state
+
+    where = f"the exported {controller} law of {law.folder or law.library}"
+    res, counts, law.last_status, law.last_rho, state = _in_child(run, where)
+    law._state[:] = state
+    law.status_counts.clear()
+    law.status_counts.update(counts)
+    return res
+
+
+def _in_child(fn, where: str):
+    """``fn()`` in a forked child: its value, or its exception raised here; LawCrashed if it dies."""
+    import pickle
+    import signal
+    import sys
+
+    if not hasattr(os, "fork"):  # no fork (Windows): in this process, unprotected
+        return fn()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: never returns into the caller's frames, whatever happens
+        code = 70
+        try:
+            os.close(r)
+            code = _child(fn, w)
+        finally:
+            os._exit(code)
+    os.close(w)
+    try:
+        with os.fdopen(r, "rb") as f:
+            data = f.read()
+        _, status = os.waitpid(pid, 0)
+    except BaseException:  # interrupted here: stop the child as this process was stopped, then reap it
+        _stop(pid)
+        raise
+    if os.WIFSIGNALED(status):
+        name = signal.Signals(os.WTERMSIG(status)).name
+        raise LawCrashed(f"the controller library crashed ({name}) running {where}; the run was stopped, no result")
+    if not data:
+        raise LawCrashed(f"the process running {where} ended (exit {os.waitstatus_to_exitcode(status)}) with no result")
+    kind, *payload = pickle.loads(data)
+    if kind == "ok":
+        return payload[0]
+    cls, args, attrs = payload
+    e = cls.__new__(cls)  # as raised in the child, without calling an __init__ that wants other arguments
+    e.args = args
+    e.__dict__.update(attrs)
+    raise e
+
+
+def _child(fn, w: int) -> int:
+    """Run ``fn`` and send its value, or its exception, through the pipe ``w``; the exit code."""
+    import faulthandler
+    import pickle
+    import signal
+    import sys
+
+    faulthandler.disable()  # a crash is reported by the parent, in one line, not as a dump of this child
+    try:
+        out = ("ok", fn())
+    except BaseException as e:  # noqa: BLE001 - every outcome goes back to the parent, which raises it
+        out = ("raise", type(e), e.args, dict(vars(e)))
+    try:
+        data = pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
+        pickle.loads(data)  # an exception whose parts do not come back is sent as its text
+    except Exception as err:  # noqa: BLE001
+        what = "its result" if out[0] == "ok" else f"{out[1].__name__}{out[2]}"
+        data = pickle.dumps(("raise", RuntimeError, (f"the child process could not send {what} ({err})",), {}))
+    for sig in (signal.SIGINT, signal.SIGTERM):  # the work is done: a late interrupt just ends the child
+        signal.signal(sig, signal.SIG_DFL)
+    try:
+        with os.fdopen(w, "wb") as f:
+            f.write(data)
+    except OSError:  # the parent went away (interrupted)
+        return 1
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    return 0
+
+
+def _stop(pid: int) -> None:
+    """End the child ``pid``: SIGTERM (it cleans up, as this process does), then SIGKILL if it lingers."""
+    import signal
+    import time
+
+    try:
+        os.kill(pid, signal.SIGTERM)
+        for _ in range(200):  # up to about 2 s
+            if os.waitpid(pid, os.WNOHANG)[0]:
+                return
+            time.sleep(0.01)
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    except (ChildProcessError, ProcessLookupError):
+        pass
 
 
 def _design_text_of(m: dict) -> str:
@@ -916,6 +1234,12 @@ __all__ = [
     "flop_count",
     "recorded_run",
     "read_manifest",
+    "read_export",
+    "check_export_dir",
+    "check_steps",
+    "simulate_isolated",
+    "LawCrashed",
+    "MAX_REFERENCE_STEPS",
     "ExportedLaw",
     "Export",
     "RecordError",

@@ -18,7 +18,8 @@ import numpy as np
 
 from rprs.dynamics import kinematics as kin
 from rprs.dynamics.params import DESIGNS, TABLE2, Friction, Geometry, Inertia, ReachLimits
-from rprs.files import staged
+from rprs.files import staged_result
+from rprs.runtime import interrupted
 
 from .disturbances import Disturbances, Noise
 from .laws import CONTROLLERS, TS, Gains
@@ -152,7 +153,9 @@ def simulate(
     Ts : control period, s (SPEC: 1 ms); another value compiles another loop
     rho_limit : joint effort (N m or N) at which a joint-actuated plant stops; default 1e5
     out : a CSV file to stream the time series to, chunk by chunk: the result then holds
-        the metrics only, and the run's length is not bounded by memory
+        the metrics only, and the run's length is not bounded by memory. A run the guard
+        stops writes ``rprs.files.incomplete_name(out)`` instead and leaves ``out`` as it was
+        (``SimulationResult.csv`` says where the rows went); an interrupted one writes nothing
     progress : called with (steps done, steps in all) after each chunk
     law : an external control law in place of the built-in one (e.g. the exported C of
         ``rprs.control.export.load_law``): an object with ``reset()`` and
@@ -186,11 +189,14 @@ def simulate(
 
     started = time.perf_counter()
     parts: list = []
+    csv = None
     if out is None:
         stop, plant_info = run(parts.append)
-    else:
-        with staged(out) as tmp, open(tmp, "w") as f:
+    else:  # a run the guard stops is no result: its rows go beside out, which stays as it was
+        with staged_result(out) as staged, open(staged.tmp, "w") as f:
             stop, plant_info = run(_csv_writer(f))
+            staged.complete = stop is None
+        csv = str(staged.path)
     info = {
         "estimate_scale": estimate_scale,
         "payload": payload,
@@ -208,7 +214,7 @@ def simulate(
         stop=stop,
         seconds=time.perf_counter() - started,
         info=info,
-        csv=None if out is None else str(out),
+        csv=csv,
         **(_series(parts) if out is None else {}),
     )
 
@@ -264,6 +270,8 @@ def _run_chunks(path, plant, noise, const, stats, geom, n, Ts, rho_limit, progre
     act = plant.joint_actuated
     s0 = None
     for a in range(0, n, plant.chunk):
+        if interrupted():  # a SIGTERM whose KeyboardInterrupt was swallowed (in a destructor, in C): stop here
+            raise KeyboardInterrupt("interrupted")
         b = min(a + plant.chunk, n)
         t = np.arange(a, b) * Ts
         mu_r, dmu_r, ddmu_r = path(t)

@@ -32,6 +32,21 @@ RHO_LIMIT = 1e5  # N m or N: a joint effort beyond this means the forward singul
 LOOPS = ("auto", "c", "python")  # how MujocoPlant runs its control periods
 
 
+class ModelError(ValueError):
+    """MuJoCo cannot load the model of a design; the message (one line) says why and names the body."""
+
+
+def compile_mjcf(text: str):
+    """``mujoco.MjModel`` of MJCF text, or ModelError with MuJoCo's reason on one line."""
+    import mujoco
+
+    try:
+        return mujoco.MjModel.from_xml_string(text)
+    except ValueError as e:  # mujoco's compiler: "Error: why\nElement name 'arm0', id 1, line 21"
+        why = "; ".join(x.strip().removeprefix("Error: ") for x in str(e).splitlines() if x.strip())
+        raise ModelError(f"MuJoCo cannot load the model of this design: {why}") from None
+
+
 def _f(x) -> str:
     """A number for MJCF: the shortest text that reads back as the same double."""
     return repr(float(x))
@@ -167,7 +182,13 @@ def load(geom: Geometry, inertia: Inertia = TABLE2, timestep: float = 1e-3, axia
     """
     import mujoco
 
-    model = mujoco.MjModel.from_xml_string(mjcf(geom, inertia, timestep, axial))
+    model = compile_mjcf(mjcf(geom, inertia, timestep, axial))
+    exact = (inertia.I_px, inertia.I_py, inertia.I_pz)
+    if min(exact) < mujoco.mjMINVAL:  # written past the compiler, so held to its bound here
+        raise ModelError(
+            f"MuJoCo cannot load the model of this design: the platform's inertia diag{exact} kg m^2 has an "
+            f"entry below MuJoCo's smallest, mjMINVAL = {mujoco.mjMINVAL:g}"
+        )
     b = model.body("platform").id
     model.body_inertia[b] = [inertia.I_px, inertia.I_py, inertia.I_pz]
     data = mujoco.MjData(model)

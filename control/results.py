@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -128,7 +129,7 @@ class SimulationResult:
     stop: GuardStop | None = None
     seconds: float = 0.0
     info: dict = field(default_factory=dict)
-    csv: str | None = None  # where the time series went, for a streamed run
+    csv: str | None = None  # where the time series went (the incomplete name for a run that stopped)
 
     @property
     def geometry(self) -> Geometry:
@@ -206,9 +207,21 @@ class SimulationResult:
             )
         if "max_constraint_violation_m" in self.info:
             out["max_constraint_violation_m"] = self.info["max_constraint_violation_m"]
-        if self.csv:
-            out["csv"] = self.csv
-        return out
+        return out | self.csv_fields()
+
+    def csv_fields(self) -> dict:
+        """Where the time series went, for the summary: ``csv``, or (a run that did not complete, whose
+        rows are no result and replaced none) ``csv`` null with ``incomplete_csv``; {} when not written."""
+        if not self.csv:
+            return {}
+        if self.completed:
+            return {"csv": self.csv}
+        return {
+            "csv": None,
+            "csv_null_reason": "the run did not complete, so it replaced no earlier result; its rows are in "
+            "incomplete_csv",
+            "incomplete_csv": self.csv,
+        }
 
     def to_pandas(self):
         import pandas as pd
@@ -216,12 +229,17 @@ class SimulationResult:
         self._series()
         return pd.DataFrame(table_columns(self.t, self.mu_r, self.mu, self.tau, self.eta, self.rho, self.s))
 
-    def to_csv(self, path) -> None:
-        """Write the time series atomically (temporary file, then rename)."""
-        from rprs.files import atomic_write
+    def to_csv(self, path) -> Path:
+        """Write the time series atomically (temporary file, then rename); returns where they went.
+
+        A run that did not complete is no result: its rows go beside ``path``, under
+        ``rprs.files.incomplete_name(path)``, and an earlier file at ``path`` stays as it was.
+        """
+        from rprs.files import atomic_write, incomplete_name
 
         frame = self.to_pandas()
-        atomic_write(path, lambda tmp: frame.to_csv(tmp, index=False))
+        target = Path(path) if self.completed else incomplete_name(path)
+        return atomic_write(target, lambda tmp: frame.to_csv(tmp, index=False))
 
 
 def table_columns(t, mu_r, mu, tau, eta, rho, s) -> dict:

@@ -151,12 +151,13 @@ class EffortTerms:
             else:
                 raise ValueError(f"objective {name!r} is not an effort term")
         G: list[np.ndarray] = []
-        if self.max_torque is not None:
-            assert torque is not None  # needs_efforts
-            G.append(torque / self.max_torque - 1.0)
-        if self.max_force is not None:
-            assert force is not None  # needs_efforts
-            G.append(force / self.max_force - 1.0)
+        with np.errstate(over="ignore"):  # a bound so far below a peak that the ratio overflows: an inf violation
+            if self.max_torque is not None:
+                assert torque is not None  # needs_efforts
+                G.append(torque / self.max_torque - 1.0)
+            if self.max_force is not None:
+                assert force is not None  # needs_efforts
+                G.append(force / self.max_force - 1.0)
         pop = len(X)
         F = np.stack(cols, axis=1) if cols else np.zeros((pop, 0))
         return F, (np.stack(G, axis=1) if G else np.zeros((pop, 0)))

@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import math
 import random
+import re
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -136,15 +138,20 @@ class ParetoResult:
         return self.efforts.describe() if self.efforts is not None and self.efforts.needs_efforts else None
 
     def save(self, folder) -> list:
-        """front.csv, a design file a point (design_00.json, ...) and front.png, written atomically."""
-        from pathlib import Path
+        """front.csv, a design file a point (design_00.json, ...) and front.png: the folder written whole.
 
+        The files are written into a folder beside ``folder`` that takes its place only when complete
+        (``rprs.files.staged_dir``): an earlier front there is replaced whole, with none of its files
+        left over, and stays as it was if the write fails. A folder that holds anything else is refused
+        (ValueError, see ``check_front_folder``).
+        """
+        import matplotlib.pyplot as plt
         import pandas as pd
 
         from rprs.dynamics.designfile import DesignFile, provenance
-        from rprs.files import atomic_write, write_text
+        from rprs.files import staged_dir
 
-        folder = Path(folder)
+        target = check_front_folder(folder)
         rows = [
             {
                 "point": i,
@@ -157,28 +164,49 @@ class ParetoResult:
             }
             for i, p in enumerate(self.front)
         ]
-        paths = [write_text(folder / "front.csv", pd.DataFrame(rows).to_csv(index=False))]
         certified_for = None if self.task is None else self.task.describe()
         if certified_for is not None and (e := self._efforts()):
             certified_for["efforts"] = e  # each point's peaks are its objectives
-        for i, p in enumerate(self.front):
-            f = DesignFile(
-                p.geometry,
-                self.limits,
-                TABLE2 if self.efforts is None else self.efforts.inertia,
-                certified_for,
-                None if p.report is None else p.report.as_dict(),
-                provenance("nsga2", self.seed, self.evaluations) | {"objectives": p.objectives},
-            )
-            paths.append(f.save(folder / f"design_{i:02d}.json"))
+        names = ["front.csv"] + [f"design_{i:02d}.json" for i in range(len(self.front))] + ["front.png"]
         fig = front_figure(self)
-        paths.append(
-            atomic_write(folder / "front.png", lambda tmp: fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png"))
-        )
-        import matplotlib.pyplot as plt
+        try:
+            with staged_dir(target) as folder:
+                (folder / "front.csv").write_text(pd.DataFrame(rows).to_csv(index=False))
+                for i, p in enumerate(self.front):
+                    DesignFile(
+                        p.geometry,
+                        self.limits,
+                        TABLE2 if self.efforts is None else self.efforts.inertia,
+                        certified_for,
+                        None if p.report is None else p.report.as_dict(),
+                        provenance("nsga2", self.seed, self.evaluations) | {"objectives": p.objectives},
+                    ).save(folder / f"design_{i:02d}.json")
+                fig.savefig(folder / "front.png", dpi=120, bbox_inches="tight", format="png")
+        finally:
+            plt.close(fig)
+        return [target / n for n in names]
 
-        plt.close(fig)
-        return paths
+
+FRONT_FILES = re.compile(r"(front\.csv|front\.png|design_[0-9]+\.json)")
+
+
+def check_front_folder(folder) -> Path:
+    """``folder`` as a Path, or ValueError naming what is wrong: a front folder is replaced whole, so it
+    must be new, empty or hold a front's files alone (front.csv, front.png, design_NN.json), and must not
+    be the current folder or hold it."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return folder
+    if Path.cwd().resolve().is_relative_to(folder.resolve()):
+        raise ValueError(f"{folder} is the current folder or holds it; give a folder of its own for the front")
+    foreign = sorted(p.name for p in folder.iterdir() if not FRONT_FILES.fullmatch(p.name))
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+        raise ValueError(
+            f"{folder} holds files that are not a front's ({shown}); a front replaces its folder whole: "
+            "give a new or empty folder, or one that holds a front"
+        )
+    return folder
 
 
 def _geometry(x) -> Geometry:
@@ -280,7 +308,8 @@ def pareto(
         for x, f, v in zip(X, F, V):
             ind = Individual(float(t) for t in x)
             ind.fitness = Fit()
-            ind.fitness.values = tuple(float(t) for t in (f if v == 0 else PENALTY * (1 + v) * np.ones(len(f))))
+            with np.errstate(over="ignore"):  # a violation near the largest double (a bound of 1e-300): inf
+                ind.fitness.values = tuple(float(t) for t in (f if v == 0 else PENALTY * (1 + v) * np.ones(len(f))))
             out.append(ind)
         return out
 

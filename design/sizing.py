@@ -32,6 +32,7 @@ from rprs.dynamics import kinematics as kin
 from rprs.dynamics.params import MAX_LENGTH, PSI, Geometry, GeometryBatch, ReachLimits
 from rprs.parallel import workers_of
 
+from .objectives import BIG as BIG_EFFORT
 from .task import BoxTask, Task
 from .workspace import Report
 
@@ -587,7 +588,7 @@ def optimize(
     else:
         message = f"no feasible design found: {', '.join(binding)} cannot be met within the bounds"
         if relax:
-            message = _relaxed_hint(
+            binding, message = _why_infeasible(
                 task,
                 seed,
                 pop,
@@ -601,6 +602,7 @@ def optimize(
                 chunks,
                 method,
                 efforts,
+                x,
             )
     return SizingResult(
         Geometry(r=float(x[0]), l=float(x[1]), d_max=float(max(x[2], 1e-9))) if feasible else None,
@@ -645,12 +647,93 @@ def _crossing_poses(task, report: Report) -> list:
 
 
 RELAXED_UPPER = np.array([1.0, 2.0, 3.0])  # r, l, d_max: far past any design eq. 32 admits
+# What a search that found nothing, and proved nothing, may say of the budget.
+MAY_FIND = "A larger budget (--pop, --generations) may find one"
+
+
+def _searched(method, pop, generations, seed) -> str:
+    return f"{'the GA' if method == 'ga' else 'DE'} (population {pop}, at most {generations} generations, seed {seed})"
+
+
+def _why_infeasible(
+    task, seed, pop, generations, stall, limits, bounds, binding, executor, workers, chunks, method, efforts, x
+):
+    """(binding, message) when nothing is feasible: the limits and bounds that truly bind, and what was searched.
+
+    With effort bounds the reach limits are tried alone first. The best design's broken
+    constraints mix both kinds, and a bound far below any design's peak swamps the reach
+    limits in the violation the search minimises: ``--max-torque 1e-300`` once came out
+    as "elevation, max_torque" though the reach limits alone are easily met.
+    """
+    if efforts is None or not efforts.constraint_names:
+        return _relaxed_hint(
+            task, seed, pop, generations, stall, limits, bounds, binding, executor, workers, chunks, method, efforts
+        )
+    alone = optimize(
+        task,
+        seed=seed,
+        pop=pop,
+        generations=generations,
+        stall=stall,
+        limits=limits,
+        executor=executor,
+        workers=workers,
+        chunks=chunks,
+        relax=False,
+        bounds=bounds,
+        method=method,
+        stop_when_feasible=True,
+    )
+    if not alone.feasible:  # the reach limits bind on their own, whatever the efforts
+        binding, hint = _relaxed_hint(
+            task, seed, pop, generations, stall, limits, bounds, alone.binding, executor, workers, chunks, method
+        )
+        return binding, f"{hint}. That is with the reach limits alone, before any effort bound"
+    return _effort_bounds_bind(efforts, alone.x, x, _searched(method, pop, generations, seed))
+
+
+FAR = 1e3  # an effort bound this many times below the closest design's peak: change the bound, not the budget
+
+
+def _effort_bounds_bind(efforts, x_reach, x_best, searched) -> tuple[list[str], str]:
+    """(binding, message) when the reach limits alone admit a design but none found meets the effort bounds."""
+    t_reach, f_reach, _ = efforts.exact(x_reach)
+    t_best, f_best, _ = efforts.exact(x_best)
+    given = [
+        (name, bound, float(best[0]), unit)
+        for name, bound, best, unit in (
+            ("max_torque", efforts.max_torque, t_best, "N m"),
+            ("max_force", efforts.max_force, f_best, "N"),
+        )
+        if bound is not None
+    ]
+    broken = [g for g in given if g[2] > g[1]] or given
+    needs = [
+        f"{name} = {bound:g} {unit}, where the closest design found needs "
+        + (f"{peak:.4g} {unit}" if peak < BIG_EFFORT else "more than any finite effort (J is singular on its task)")
+        for name, bound, peak, unit in broken
+    ]
+    r, l, d = (float(v) for v in x_reach)
+    far = [name for name, bound, peak, _ in broken if peak > FAR * bound]
+    advice = (
+        f"none comes within a factor {FAR:g} of {' or '.join(far)}: loosen the bound rather than the budget"
+        if far
+        else "a larger budget (--pop, --generations) may find one"
+    )
+    message = (
+        f"no feasible design found: {' and '.join(needs)}. The reach limits alone are met (r = {r:.4f} m, "
+        f"l = {l:.4f} m, d_max = {d:.4f} m: peak torque {float(t_reach[0]):.4g} N m, peak force "
+        f"{float(f_reach[0]):.4g} N), so the effort bounds are what binds; {searched} found no design that meets "
+        f"them and the reach limits together; {advice}"
+    )
+    return [g[0] for g in broken], message
 
 
 def _relaxed_hint(
     task, seed, pop, generations, stall, limits, bounds, binding, executor, workers, chunks, method, efforts=None
 ):
-    """Why nothing is feasible: a bound (and which value would admit a design), or nothing found at all."""
+    """(binding, message): why nothing is feasible, a bound (and which value would admit a design), or nothing
+    found at all; the limits the message names are those it returns."""
     wide = bounds.copy()
     wide[:, 1] = np.maximum(bounds[:, 1], RELAXED_UPPER)
     relaxed = optimize(
@@ -668,14 +751,13 @@ def _relaxed_hint(
         method=method,
         efforts=efforts,
     )
-    searched = (
-        f"{'the GA' if method == 'ga' else 'DE'} (population {pop}, at most {generations} generations, seed {seed})"
-    )
+    searched = _searched(method, pop, generations, seed)
     if not relaxed.feasible:
-        return (
-            f"no feasible design found: {', '.join(relaxed.binding or binding)} could not be met; "
+        binding = relaxed.binding or binding
+        return binding, (
+            f"no feasible design found: {', '.join(binding)} could not be met; "
             f"{searched} found none within r < {wide[0, 1]:g} m, l < {wide[1, 1]:g} m, "
-            f"d_max < {wide[2, 1]:g} m either. A larger budget (--pop, --generations) may find one"
+            f"d_max < {wide[2, 1]:g} m either. {MAY_FIND}"
         )
     over = [(k, relaxed.x[k]) for k in range(3) if relaxed.x[k] > bounds[k, 1]]
     parts = [
@@ -684,11 +766,11 @@ def _relaxed_hint(
         for k, v in over
     ]
     if not parts:  # the wider search found one inside the bounds: the first search missed it
-        return (
+        return binding, (
             f"no feasible design found by {searched}, but one exists within the bounds "
             f"(r + l + d_max = {relaxed.objective:.4f} m); a larger budget (--pop, --generations) finds it"
         )
-    return "infeasible within the bounds: " + "; ".join(parts) + f" [limits in tension: {', '.join(binding)}]"
+    return binding, "infeasible within the bounds: " + "; ".join(parts) + f" [limits in tension: {', '.join(binding)}]"
 
 
 def _de(problem, seed, pop, generations, progress, book):

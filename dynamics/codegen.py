@@ -1,19 +1,31 @@
 """Generate C for CasADi Functions, compile it once, and cache the library on disk.
 
 The cache key is a hash of the generated source, the compiler command and its
-version, the machine architecture and the CasADi version, so a second process (or a
-second test session, or a worker) reuses the library without recompiling, and a home
-folder shared between x86 and ARM never loads the wrong binary.
+version, the machine architecture, the CasADi version and the user id, so a second
+process (or a second test session, or a worker) reuses the library without
+recompiling, a home folder shared between x86 and ARM never loads the wrong binary,
+and another user's cache never holds a library under our name.
 
 The cache is ``$RPRS_CACHE_DIR``, else the user cache folder (``$XDG_CACHE_HOME/rprs``
 when that is an absolute path, else ``~/.cache/rprs``; platformdirs' choice on other
-systems). It is created 0700. A folder that other users can write to, or that is not
-the user's own, is refused, with a one-line warning, for a private temporary cache.
-Beside each library lies its SHA-256; a library whose bytes do not match it, or that
-fails to load (truncated, garbage, another architecture), is moved aside and compiled
-again, once; if that fails too, the Functions run on CasADi's virtual machine. Every
-such event says so in one line on stderr. ``RPRS_NO_COMPILE=1`` (any value but
-empty, 0, false or no) uses the virtual machine throughout.
+systems). It is created 0700. It is opened once, component by component, each on its
+parent's descriptor (O_NOFOLLOW), and refused, with a one-line notice, for a private
+temporary cache when the folder is not the user's own or others can write to it, when
+any folder above it is writable by others without the sticky bit or belongs to another
+user (root excepted), or when, below a sticky folder, the next one is neither ours nor
+root's. A library and the SHA-256 beside it are read through that descriptor, and must
+be regular files of the user's that others cannot write; the bytes whose hash was
+checked are copied into this process's private folder (0700, removed at exit; in the
+temporary folder, or in the cache where that is mounted noexec), and that copy is what
+is loaded. A library that fails any check, or does not load (truncated, garbage, another
+architecture), is moved aside and compiled again, once; if that fails too, the Functions
+run on CasADi's virtual machine. A cache that cannot be written (a read-only folder, a
+full disk) sends the new library to the private cache. Every such event says so in one
+line on stderr. ``RPRS_NO_COMPILE=1`` (any value but empty, 0, false or no) uses the
+virtual machine throughout. The compiler runs in its own process group, killed whole
+when the wait is interrupted. Leftovers of killed processes (``.bad-*`` files and
+``tmp*`` folders in the cache, private folders of ours whose process is gone, all older
+than an hour) are removed when a process first needs them.
 
 A library can also arrive from another process with its bytes and SHA-256
 (``install_library_files``: a Dask worker gets the client's libraries so). It is then
@@ -24,21 +36,27 @@ runs the client's binary, and so gives the client's numbers.
 
 ``shared_library`` builds the same kind of library with more C in it (hand-written
 sources that call the generated Functions, extra compiler and linker arguments, both
-part of the key) and hands back its file as well, for a caller that loads it with
-ctypes and chooses its own fallback (the MuJoCo co-simulation loop).
+part of the key) and hands back its file as well (the private copy it loaded), for a
+caller that loads it with ctypes and chooses its own fallback (the MuJoCo co-simulation
+loop).
 """
 
 from __future__ import annotations
 
+import atexit
+import contextlib
+import errno
 import hashlib
 import os
 import platform
 import shutil
+import signal
 import stat
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
@@ -46,15 +64,37 @@ import casadi as ca
 from rprs.runtime import memo, say_once
 
 CFLAGS = ["-O2", "-fPIC", "-shared"]
+LEFTOVER_AGE = 3600.0  # s: a .bad-* file or tmp* folder in the cache this old is a killed process's
+PRIVATE_AGE = 86400.0  # s: a private cache of ours this old, of a version that did not name its process, is removed
+_POSIX = all(hasattr(os, n) for n in ("O_DIRECTORY", "O_NOFOLLOW", "getuid")) and os.open in os.supports_dir_fd
+_DIR = os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+_FILE = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+_OTHERS_WRITE = stat.S_IWGRP | stat.S_IWOTH
 _loaded: dict[str, list[ca.Function]] = {}  # key -> loaded Functions, this process
-_files: dict[str, tuple[Path, str]] = {}  # key -> (library file, source key), this process (to ship to workers)
-_shipped: dict[str, Path] = {}  # source key -> a library installed from another process (install_library_files)
-_private: Path | None = None
+# key -> (file name in the cache, the private copy loaded, source key), this process (to ship to workers)
+_files: dict[str, tuple[str, Path, str]] = {}
+_shipped: dict[str, tuple[str, Path]] = {}  # source key -> (file name, private copy) from another process
+_origins: dict[Path, tuple[Path, str]] = {}  # private copy -> (cache folder, file name) whose bytes it holds
+_private: dict[int, Path | str] = {}  # pid -> this process's private folder, or why it has none
+_pruned: set[str] = set()  # cache folders this process has cleared of leftovers
 
 # Compile times of this process, name -> (seconds, from cache), for the benchmarks.
 COMPILE_LOG: dict[str, tuple[float, bool]] = {}
 # How many times this process ran the C compiler (a GA over designs must not add to it).
 COMPILES = {"count": 0}
+
+
+class _Refused(Exception):
+    """A folder or file that the cache must not trust, or a private folder that cannot be had (the text says why)."""
+
+
+@dataclass(frozen=True)
+class _Cache:
+    """A cache folder opened for this call: its path (for messages), its descriptor, whether it is the private one."""
+
+    path: Path
+    fd: int
+    private: bool
 
 
 def notice(key, message: str) -> None:
@@ -64,6 +104,10 @@ def notice(key, message: str) -> None:
 
 def _no_compile() -> bool:
     return os.environ.get("RPRS_NO_COMPILE", "").strip().lower() not in ("", "0", "false", "no")
+
+
+def _user() -> str:
+    return str(os.getuid()) if hasattr(os, "getuid") else os.environ.get("USERNAME", "")
 
 
 def _default_dir() -> Path:
@@ -76,37 +120,211 @@ def _default_dir() -> Path:
     return Path(platformdirs.user_cache_dir("rprs", appauthor=False))
 
 
+def _configured() -> Path:
+    env = os.environ.get("RPRS_CACHE_DIR", "").strip()
+    return Path(env) if env else _default_dir()
+
+
+def _open_dir(path: Path, create: bool = False) -> int:
+    """A descriptor of the folder ``path``, reached one component at a time, each checked on its descriptor.
+
+    Raises ``_Refused`` (saying why) for a folder above that others can write to without the
+    sticky bit, or that belongs to another user (root excepted: so below a sticky folder, whose
+    other entries anyone may have made, the next one too), and a last folder that is not ours
+    or that others can write to; OSError when a component is missing (and not ``create``), not a folder, or a
+    symbolic link swapped in after ``realpath``. Missing folders are created 0700 when ``create``.
+    """
+    if not _POSIX:
+        raise _Refused("the compile cache needs a POSIX system (descriptor-relative opens)")
+    uid = os.getuid()
+    real = Path(os.path.realpath(path))
+    here = Path(real.anchor)
+    fd = os.open(here, _DIR)
+    try:
+        st = os.fstat(fd)
+        for part in real.parts[1:]:
+            mode = stat.S_IMODE(st.st_mode)
+            if st.st_uid not in (uid, 0):
+                raise _Refused(f"{here}, above the cache, belongs to another user")
+            if mode & _OTHERS_WRITE and not mode & stat.S_ISVTX:
+                raise _Refused(f"{here}, above the cache, is writable by other users (mode {mode:o}, no sticky bit)")
+            try:
+                child = os.open(part, _DIR, dir_fd=fd)
+            except FileNotFoundError:
+                if not create:
+                    raise
+                with contextlib.suppress(FileExistsError):
+                    os.mkdir(part, 0o700, dir_fd=fd)
+                child = os.open(part, _DIR, dir_fd=fd)
+            os.close(fd)
+            fd, here = child, here / part
+            st = os.fstat(fd)  # below a sticky folder too, the next one must be ours or root's: checked next
+        if st.st_uid != uid:
+            raise _Refused(f"{here} belongs to another user")
+        if st.st_mode & _OTHERS_WRITE:
+            raise _Refused(f"{here} is writable by other users (mode {stat.S_IMODE(st.st_mode):o})")
+        return fd
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # another user's: alive
+        return True
+    return True
+
+
+def _prune_private(root: str) -> None:
+    """Remove private caches of ours in ``root`` that a killed process left: ``rprs-cache-PID-*`` older than
+    LEFTOVER_AGE whose process is gone, and ``rprs-cache-*`` without a process id older than PRIVATE_AGE."""
+    now = time.time()
+    try:
+        names = [n for n in os.listdir(root) if n.startswith("rprs-cache-")]
+    except OSError:
+        return
+    for name in names:
+        path = os.path.join(root, name)
+        pid = name.split("-")[2]
+        try:
+            st = os.lstat(path)
+        except OSError:
+            continue
+        if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid():
+            continue
+        age = now - st.st_mtime
+        if pid.isdigit():
+            stale = age > LEFTOVER_AGE and not _alive(int(pid))
+        else:  # an earlier version's, which did not name its process
+            stale = age > PRIVATE_AGE
+        if stale:
+            shutil.rmtree(path, ignore_errors=True)
+
+
+def _remove_private(path: Path, pid: int) -> None:
+    if os.getpid() == pid:  # not from a forked child: the folder is its parent's
+        shutil.rmtree(path, ignore_errors=True)
+
+
 def _private_dir() -> Path:
-    global _private
-    if _private is None:
-        _private = Path(tempfile.mkdtemp(prefix="rprs-cache-"))
-    return _private
+    """This process's private folder (0700, removed at exit): its builds, the copies it loads, its fallback cache.
+
+    Raises ``_Refused`` when the temporary folder cannot hold one safely.
+    """
+    pid = os.getpid()
+    got = _private.get(pid)
+    if got is None:
+        got = _private[pid] = _make_private(pid)
+    if isinstance(got, str):
+        raise _Refused(got)
+    return got
 
 
-def _safe(path: Path) -> str | None:
-    """Why a cache folder cannot be trusted, or None when it can."""
-    st = path.stat()
-    if hasattr(os, "getuid") and st.st_uid != os.getuid():
-        return f"{path} belongs to another user"
-    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
-        return f"{path} is writable by other users (mode {stat.S_IMODE(st.st_mode):o})"
-    return None
+def _noexec(folder: str) -> bool:
+    try:
+        return bool(os.statvfs(folder).f_flag & getattr(os, "ST_NOEXEC", 0))
+    except OSError:
+        return False
+
+
+def _make_private(pid: int) -> Path | str:
+    """A new private folder in the temporary folder, or in the cache where that is mounted noexec (no
+    library could load from it); or why there can be none."""
+    where = tempfile.gettempdir()
+    if _noexec(where):
+        try:
+            os.close(_open_dir(_configured(), create=True))  # a folder only we can write, as a private one is
+        except (_Refused, OSError) as e:
+            return f"{where} does not allow executables (noexec), nor can the cache stand in ({e}); set TMPDIR"
+        where = str(_configured())
+    _prune_private(where)
+    try:
+        path = Path(tempfile.mkdtemp(prefix=f"rprs-cache-{pid}-", dir=where))
+    except OSError as e:
+        return f"no private temporary folder can be made in {where} ({e.strerror or e})"
+    atexit.register(_remove_private, path, pid)
+    if "multiprocessing" in sys.modules:  # a pool's worker ends in os._exit, after these finalizers
+        from multiprocessing import util
+
+        util.Finalize(None, _remove_private, args=(path, pid), exitpriority=0)
+    try:
+        os.close(_open_dir(path))
+    except (_Refused, OSError) as e:
+        shutil.rmtree(path, ignore_errors=True)
+        return f"no safe private temporary folder ({e})"
+    return path
+
+
+def _prune(cache: _Cache) -> None:
+    """Remove what killed processes left in the cache (``.bad-*`` files, ``tmp*`` folders, ``.*.tmp`` files), once."""
+    if str(cache.path) in _pruned:
+        return
+    _pruned.add(str(cache.path))
+    now = time.time()
+    try:
+        with os.scandir(cache.fd) as it:
+            entries = list(it)
+    except OSError:
+        return
+    for e in entries:
+        name = e.name
+        if ".bad-" not in name and not name.startswith("tmp") and not (name.startswith(".") and name.endswith(".tmp")):
+            continue
+        with contextlib.suppress(OSError):
+            st = e.stat(follow_symlinks=False)
+            if now - st.st_mtime < LEFTOVER_AGE:
+                continue
+            if stat.S_ISDIR(st.st_mode):
+                shutil.rmtree(name, dir_fd=cache.fd)
+            else:
+                os.unlink(name, dir_fd=cache.fd)
+
+
+def _open_cache() -> _Cache:
+    """The cache, opened and checked; else the private one, with a one-line notice. ``_Refused`` when neither."""
+    base = _configured()
+    try:
+        cache = _Cache(base, _open_dir(base, create=True), False)
+    except _Refused as e:
+        why = str(e)
+    except OSError as e:
+        why = f"cannot create {base} ({e.strerror or e})"
+    else:
+        _prune(cache)
+        return cache
+    private = _private_dir()
+    notice(("cache", str(base)), f"{why}; compiled code goes to a private temporary cache, {private}")
+    return _open_private()
+
+
+def _open_private() -> _Cache:
+    private = _private_dir()
+    try:
+        return _Cache(private, _open_dir(private), True)
+    except OSError as e:
+        raise _Refused(f"the private cache {private} cannot be opened ({e.strerror or e})") from None
+
+
+@contextlib.contextmanager
+def _opened(open_cache=_open_cache):
+    cache = open_cache()
+    try:
+        yield cache
+    finally:
+        os.close(cache.fd)
 
 
 def cache_dir() -> Path:
     """Where compiled libraries live (see the module docstring); never raises."""
-    env = os.environ.get("RPRS_CACHE_DIR", "").strip()
-    base = Path(env) if env else _default_dir()
     try:
-        base.mkdir(mode=0o700, parents=True, exist_ok=True)
-        why = _safe(base)
-    except OSError as e:
-        why = f"cannot create {base} ({e.strerror or e})"
-    if why is not None:
-        private = _private_dir()
-        notice(("cache", str(base)), f"{why}; compiled code goes to a private temporary cache, {private}")
-        return private
-    return base
+        with _opened() as cache:
+            return cache.path
+    except _Refused:
+        return _configured()
 
 
 def compiler() -> str | None:
@@ -135,72 +353,204 @@ def _fallback(functions, key, reason):
     return list(functions)
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+def _read_own(fd: int, name: str, limit: int | None = None) -> bytes:
+    """The bytes of the file ``name`` in the folder ``fd``: a regular file of ours that others cannot write.
+
+    Raises FileNotFoundError when there is none, ``_Refused`` when it fails a check, OSError otherwise.
+    """
+    try:
+        f = os.open(name, _FILE, dir_fd=fd)
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise _Refused("is a symbolic link") from None
+        raise
+    try:
+        st = os.fstat(f)
+        if not stat.S_ISREG(st.st_mode):
+            raise _Refused("is not a regular file")
+        if st.st_uid != os.getuid():
+            raise _Refused("belongs to another user")
+        if st.st_mode & _OTHERS_WRITE:
+            raise _Refused(f"is writable by other users (mode {stat.S_IMODE(st.st_mode):o})")
+        if limit is not None and st.st_size > limit:
+            raise _Refused("is too large")
+        chunks = []
+        while chunk := os.read(f, 1 << 20):
+            chunks.append(chunk)
+        return b"".join(chunks)
+    finally:
+        os.close(f)
 
 
-def _sidecar(lib: Path) -> Path:
-    return lib.with_name(lib.name + ".sha256")
+def _read_entry(cache: _Cache, name: str) -> bytes | str | None:
+    """The checked bytes of the library ``name`` in the cache; None when it is not there; why not, when it is bad."""
+    try:
+        data = _read_own(cache.fd, name)
+    except FileNotFoundError:
+        return None
+    except _Refused as e:
+        return str(e)
+    except OSError as e:
+        return f"cannot be read ({e.strerror or e})"
+    try:
+        recorded = _read_own(cache.fd, name + ".sha256", limit=4096).decode("ascii").strip()
+    except (_Refused, OSError, UnicodeDecodeError):
+        recorded = None
+    if recorded != hashlib.sha256(data).hexdigest():
+        return "does not match its recorded hash"
+    return _elf_problem(data) or data
 
 
-def _move_aside(lib: Path) -> None:
+def _put(fd: int, name: str, data: bytes, mode: int) -> None:
+    """Write ``name`` in the folder ``fd`` whole or not at all: a temporary file beside it, then a rename."""
+    tmp = f".{name}.{os.getpid()}-{os.urandom(4).hex()}.tmp"
+    f = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, mode, dir_fd=fd)
+    try:
+        with os.fdopen(f, "wb") as out:
+            out.write(data)
+        os.replace(tmp, name, src_dir_fd=fd, dst_dir_fd=fd)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp, dir_fd=fd)
+        raise
+
+
+def _keep(cache: _Cache, name: str, data: bytes) -> Path | None:
+    """Store a library in the cache, its hash first; where the cache cannot be written, in the private one.
+
+    Returns the folder that holds it, or None when neither could (this process still has its copy).
+    """
+    side = (hashlib.sha256(data).hexdigest() + "\n").encode()
+    try:
+        _put(cache.fd, name + ".sha256", side, 0o644)  # the hash is in place before the library is
+        _put(cache.fd, name, data, 0o755)
+        return cache.path
+    except OSError as e:
+        if cache.private:
+            return None
+        why = e.strerror or str(e)
+    try:
+        with _opened(_open_private) as private:
+            notice(
+                ("write", str(cache.path)),
+                f"cannot write into {cache.path} ({why}); compiled code goes to a private temporary cache, "
+                f"{private.path}",
+            )
+            return _keep(private, name, data)
+    except _Refused:
+        return None
+
+
+def _move_aside_at(cache: _Cache, name: str) -> None:
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    for p in (lib, _sidecar(lib)):
-        if p.exists():
-            try:
-                os.replace(p, p.with_name(f"{p.name}.bad-{stamp}-{os.getpid()}"))
-            except OSError:
-                p.unlink(missing_ok=True)
+    for n in (name, name + ".sha256"):
+        try:
+            os.replace(n, f"{n}.bad-{stamp}-{os.getpid()}", src_dir_fd=cache.fd, dst_dir_fd=cache.fd)
+        except FileNotFoundError:
+            pass
+        except OSError:
+            with contextlib.suppress(OSError):
+                os.unlink(n, dir_fd=cache.fd)
+
+
+def move_aside(lib: Path) -> None:
+    """Move a library of the cache aside (a file that ``c_library`` or ``shared_library`` gave), so the next
+    call compiles it again; nothing happens where the cache cannot be written."""
+    folder, name = _origins.get(Path(lib), (Path(lib).parent, Path(lib).name))
+    try:
+        fd = _open_dir(folder)
+    except (_Refused, OSError):
+        return
+    try:
+        _move_aside_at(_Cache(folder, fd, False), name)
+    finally:
+        os.close(fd)
+
+
+def _private_copy(data: bytes, name: str, origin: Path | None = None) -> Path:
+    """Checked library bytes, copied into this process's private folder to be loaded from there.
+
+    What is loaded is then exactly what was checked, whatever happens to the cache meanwhile.
+    The copy lives until the process exits (ctypes may load it later). Raises ``_Refused`` or OSError.
+    """
+    folder = _private_dir() / hashlib.sha256(data).hexdigest()[:16]
+    copy = folder / name
+    if origin is not None:
+        _origins[copy] = (origin, name)
+    with contextlib.suppress(OSError):
+        if copy.read_bytes() == data:
+            return copy
+    folder.mkdir(mode=0o700, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as out:
+            out.write(data)
+        os.replace(tmp, copy)  # a new file: a copy already loaded stays as it was mapped
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return copy
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    with contextlib.suppress(OSError):
+        os.killpg(proc.pid, signal.SIGKILL)  # the driver and what it started (cc1, as, ld)
+    with contextlib.suppress(OSError):
+        proc.kill()
+    proc.wait()
 
 
 def _compile(
-    cc: str, source: bytes, lib: Path, name: str, sources=(), flags=(), headers=None, base_flags=CFLAGS
-) -> str | None:
-    """Compile into lib atomically, hash sidecar first; return an error text, or None.
+    cc: str, source: bytes, cache: _Cache, lib: str, name: str, sources=(), flags=(), headers=None, base_flags=CFLAGS
+) -> bytes | str:
+    """Compile in this process's private folder; the library's bytes, or an error text.
 
     ``sources`` are more (file name, C) pairs compiled in, ``headers`` files written beside
-    them (by name) for them to include, ``flags`` more arguments after the sources.
+    them (by name) for them to include, ``flags`` more arguments after the sources. The
+    compiler runs in its own process group, killed whole if the wait is interrupted.
     """
     size = len(source) + sum(len(text) for _, text in sources)
-    print(
-        f"rprs: compiling {name} ({size // 1024} kB of C) once; later runs load it from {lib.parent}",
-        file=sys.stderr,
-        flush=True,
-    )
+    later = "for this run only (a private cache)" if cache.private else f"once; later runs load it from {cache.path}"
+    print(f"rprs: compiling {name} ({size // 1024} kB of C) {later}", file=sys.stderr, flush=True)
     COMPILES["count"] += 1
-    with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
-        for fname, data in (headers or {}).items():
-            Path(tmp, fname).write_bytes(data)
-        src = Path(tmp, f"{name}.c")
-        src.write_bytes(source)
-        extra = [Path(tmp, file) for file, _ in sources]
-        for path, (_, text) in zip(extra, sources):
-            path.write_bytes(text)
-        out = Path(tmp, lib.name)
-        # Flags (libraries among them) after the sources: a linker with --as-needed drops a
-        # shared library named before the objects that use it.
-        proc = subprocess.run(
-            [cc, *base_flags, str(src), *map(str, extra), "-o", str(out), *flags, "-lm"], capture_output=True, text=True
-        )
-        if proc.returncode != 0:
-            said = " ".join(proc.stderr.split())[:200] or f"{cc} exited {proc.returncode} and said nothing"
-            return f"compiling {name} failed ({said})"
-        side = Path(tmp, lib.name + ".sha256")
-        side.write_text(_sha256(out) + "\n")
-        os.replace(side, _sidecar(lib))  # the hash is in place before the library is
-        os.replace(out, lib)  # atomic: a half-written library is never seen
-    return None
-
-
-def _verified(lib: Path) -> bool:
     try:
-        return _sidecar(lib).read_text().strip() == _sha256(lib)
-    except OSError:
-        return False
+        with tempfile.TemporaryDirectory(dir=_private_dir()) as tmp:
+            for fname, data in (headers or {}).items():
+                Path(tmp, fname).write_bytes(data)
+            src = Path(tmp, f"{name}.c")
+            src.write_bytes(source)
+            extra = [Path(tmp, file) for file, _ in sources]
+            for path, (_, text) in zip(extra, sources):
+                path.write_bytes(text)
+            out = Path(tmp, lib)
+            # Flags (libraries among them) after the sources: a linker with --as-needed drops a
+            # shared library named before the objects that use it.
+            command = [cc, *base_flags, str(src), *map(str, extra), "-o", str(out), *flags, "-lm"]
+            proc = subprocess.Popen(
+                command,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.PIPE,
+                text=True,
+                start_new_session=True,
+            )
+            try:
+                _, err = proc.communicate()
+            except BaseException:  # an interrupt (SIGTERM, Ctrl-C): no compiler left running
+                _kill_group(proc)
+                raise
+            if proc.returncode != 0:
+                said = " ".join(err.split())[:200] or f"{cc} exited {proc.returncode} and said nothing"
+                return f"compiling {name} failed ({said})"
+            return out.read_bytes()
+    except _Refused as e:
+        return f"compiling {name} failed ({e})"
+    except OSError as e:
+        return f"compiling {name} failed ({e.strerror or e})"
 
 
-def _elf_problem(lib: Path) -> str | None:
-    """Why an ELF library would crash or fail dlopen (truncated, another machine), or None.
+def _elf_problem(data: bytes) -> str | None:
+    """Why ELF library bytes would crash or fail dlopen (truncated, another machine), or None.
 
     dlopen of a truncated library can kill the process (SIGBUS), so the header and the
     extent of every loadable segment are checked first. Only 64-bit little-endian ELF,
@@ -209,9 +559,8 @@ def _elf_problem(lib: Path) -> str | None:
     try:
         with open(sys.executable, "rb") as f:
             own = f.read(20)
-        data = lib.read_bytes()
-    except OSError as e:
-        return f"cannot be read ({e.strerror or e})"
+    except OSError:
+        return None
     if own[:4] != b"\x7fELF" or own[4] != 2 or own[5] != 1:
         return None
     if data[:4] != b"\x7fELF":
@@ -232,11 +581,9 @@ def _elf_problem(lib: Path) -> str | None:
     return None
 
 
-def _load(lib: Path, functions) -> list[ca.Function] | None:
-    if _elf_problem(lib) is not None:
-        return None
+def _load(copy: Path, functions) -> list[ca.Function] | None:
     try:
-        return [ca.external(f.name(), str(lib)) for f in functions]
+        return [ca.external(f.name(), str(copy)) for f in functions]
     except RuntimeError:
         return None
 
@@ -245,8 +592,8 @@ def compile_library(functions: list[ca.Function], name: str) -> list[ca.Function
     """Compile Functions into one shared library (cached) and return them loaded as externals.
 
     Falls back to the given (virtual-machine) Functions, with a one-line message, when no
-    compiler is found, compilation fails, or a library cannot be loaded even after one
-    fresh compile.
+    compiler is found, compilation fails, no cache or private folder can hold the library,
+    or a library cannot be loaded even after one fresh compile.
     """
     built = shared_library(functions, name)
     if isinstance(built, str):
@@ -268,9 +615,11 @@ def shared_library(functions: list[ca.Function], name: str, sources=(), flags=()
     Returns
     -------
     (list of casadi.Function, pathlib.Path), or a one-line reason (str) when there is no
-    compiler, the compile fails, or the library does not load even after one fresh compile.
-    The caller chooses its own fallback; nothing is printed for it here. The sources and
-    flags enter the cache key, and the library gets the same hash and ELF checks.
+    compiler, the compile fails, no folder can hold the library, or the library does not
+    load even after one fresh compile. The path is the private copy that was loaded (it
+    lives until the process exits), so ctypes gets the same, checked, library. The caller
+    chooses its own fallback; nothing is printed for it here. The sources and flags enter
+    the cache key, and the library gets the same hash and ELF checks.
     """
     if _no_compile():
         return "RPRS_NO_COMPILE is set"
@@ -296,35 +645,59 @@ def shared_library(functions: list[ca.Function], name: str, sources=(), flags=()
         return "no C compiler found"
     # casadi's stub omits __version__, which casadi sets at import.
     ident = " ".join([cc, compiler_version(cc), *CFLAGS, ca.__version__, platform.machine(), sys.platform])  # type: ignore[attr-defined]
-    key = hashlib.sha256(source + ident.encode() + extra).hexdigest()[:16]
+    key = hashlib.sha256(source + ident.encode() + extra + f"\0uid={_user()}".encode()).hexdigest()[:16]
     if key in _loaded:
-        return _loaded[key], _files[key][0]
-    lib = cache_dir() / f"{name}_{key}.so"
-    cached = lib.exists()
-    loaded = None
-    if cached and _verified(lib):
-        loaded = _load(lib, functions)
-    if cached and loaded is None:
-        why = "does not match its recorded hash" if not _verified(lib) else (_elf_problem(lib) or "does not load")
-        notice(("bad", str(lib)), f"{lib.name} in the cache {why}; moved aside, compiling it again")
-        _move_aside(lib)
-        cached = False
-    if loaded is None:
-        error = _compile(cc, source, lib, name, sources, flags)
-        if error is not None:
-            return error
-        loaded = _load(lib, functions)
-        if loaded is None:
-            return f"the freshly compiled {lib.name} does not load"
-    return _register(key, name, lib, portable, loaded, start, cached)
+        return _loaded[key], _files[key][1]
+    lib = f"{name}_{key}.so"
+    try:
+        with _opened() as cache:
+            built = _from_cache(cache, lib, functions)
+            cached = built is not None
+            if built is None:
+                data = _compile(cc, source, cache, lib, name, sources, flags)
+                if isinstance(data, str):
+                    return data
+                why = _elf_problem(data)
+                if why is not None:
+                    return f"the freshly compiled {lib} {why}"
+                copy = _private_copy(data, lib, _keep(cache, lib, data))
+                loaded = _load(copy, functions)
+                if loaded is None:
+                    return f"the freshly compiled {lib} does not load"
+                built = loaded, copy
+    except _Refused as e:
+        return f"no folder can hold {lib} ({e})"
+    except OSError as e:
+        return f"no folder can hold {lib} ({e.strerror or e})"
+    return _register(key, name, lib, built[1], portable, built[0], start, cached)
 
 
-def _register(key: str, name: str, lib: Path, portable: str, loaded, start: float, cached: bool):
+def _from_cache(cache: _Cache, lib: str, functions) -> tuple[list[ca.Function], Path] | None:
+    """(loaded Functions, private copy) of the library ``lib`` in the cache, or None: not there, or bad
+    (then moved aside, with a notice)."""
+    got = _read_entry(cache, lib)
+    if isinstance(got, bytes):
+        copy = _private_copy(got, lib, cache.path)
+        loaded = _load(copy, functions)
+        if loaded is not None:
+            return loaded, copy
+        got = "does not load"
+    if got is not None:
+        _discard(cache, lib, got)
+    return None
+
+
+def _discard(cache: _Cache, lib: str, why: str) -> None:
+    notice(("bad", str(cache.path / lib)), f"{lib} in the cache {why}; moved aside, compiling it again")
+    _move_aside_at(cache, lib)
+
+
+def _register(key: str, name: str, lib: str, copy: Path, portable: str, loaded, start: float, cached: bool):
     """Keep a loaded library for this process (and for shipping to workers); log its time."""
     COMPILE_LOG[name] = (time.perf_counter() - start, cached)
     _loaded[key] = loaded
-    _files[key] = (lib, portable)
-    return loaded, lib
+    _files[key] = (lib, copy, portable)
+    return loaded, copy
 
 
 def source_key(generated: bytes) -> str:
@@ -339,33 +712,34 @@ def source_key(generated: bytes) -> str:
 
 def _from_shipped(portable: str, functions, name: str, start: float):
     """(loaded Functions, file) of the library shipped for this source, or None (none shipped, or it fails)."""
-    lib = _shipped.get(portable)
-    if lib is None:
+    if portable not in _shipped:
         return None
+    lib, copy = _shipped[portable]
     key = f"shipped-{portable}"
     if key in _loaded:
-        return _loaded[key], lib
-    loaded = _load(lib, functions) if _verified(lib) else None
+        return _loaded[key], copy
+    loaded = _load(copy, functions)
     if loaded is None:
-        notice(("shipped", str(lib)), f"the shipped library {lib.name} does not load here; building this process's own")
+        notice(("shipped", lib), f"the shipped library {lib} does not load here; building this process's own")
         del _shipped[portable]
         return None
-    return _register(key, name, lib, portable, loaded, start, True)
+    return _register(key, name, lib, copy, portable, loaded, start, True)
 
 
 def c_library(source: bytes, name: str, extra: dict[str, bytes] | None = None, flags: list[str] = CFLAGS) -> Path:
-    """Compile hand-made C (not CasADi Functions) into a shared library in the cache, once; return its path.
+    """Compile hand-made C (not CasADi Functions) into a shared library in the cache, once; the file to load.
 
     ``source`` is the C file (compiled as ``name.c``), ``extra`` the files it includes, by name.
-    The cache key covers all of them, the flags and the compiler, as for ``compile_library``. A
-    cached library whose bytes do not match its recorded hash, or that is not a loadable ELF
-    file, is moved aside and compiled again.
+    The cache key covers all of them, the flags, the compiler and the user, as for
+    ``compile_library``. A cached library that fails its checks (hash, owner, mode, ELF) is
+    moved aside and compiled again. The path returned is this process's private copy of the
+    checked bytes (it lives until the process exits); ``move_aside`` takes it.
 
     Raises
     ------
     RuntimeError
-        When there is no C compiler (or RPRS_NO_COMPILE is set), or the compiler fails: such C
-        has no virtual machine to fall back on.
+        When there is no C compiler (or RPRS_NO_COMPILE is set), the compiler fails, or no
+        folder can hold the library: such C has no virtual machine to fall back on.
     """
     cc = compiler()
     if cc is None:
@@ -378,24 +752,29 @@ def c_library(source: bytes, name: str, extra: dict[str, bytes] | None = None, f
             )
         )
     extra = dict(sorted((extra or {}).items()))
-    ident = " ".join([cc, compiler_version(cc), *flags, platform.machine(), sys.platform])
+    ident = " ".join([cc, compiler_version(cc), *flags, platform.machine(), sys.platform, f"uid={_user()}"])
     digest = hashlib.sha256(source + ident.encode())
-    for fname, data in extra.items():
-        digest.update(fname.encode() + b"\0" + data)
-    lib = cache_dir() / f"{name}_{digest.hexdigest()[:16]}.so"
-    if lib.exists() and _verified(lib) and _elf_problem(lib) is None:
-        return lib
-    if lib.exists():
-        notice(
-            ("bad", str(lib)),
-            f"{lib.name} in the cache does not match its recorded hash or is not a "
-            "loadable library; moved aside, compiling it again",
-        )
-        _move_aside(lib)
-    error = _compile(cc, source, lib, name, headers=extra, base_flags=flags)
-    if error is not None:
-        raise RuntimeError(error)
-    return lib
+    for fname, text in extra.items():
+        digest.update(fname.encode() + b"\0" + text)
+    lib = f"{name}_{digest.hexdigest()[:16]}.so"
+    try:
+        with _opened() as cache:
+            got = _read_entry(cache, lib)
+            if isinstance(got, bytes):
+                return _private_copy(got, lib, cache.path)
+            if isinstance(got, str):
+                _discard(cache, lib, got)
+            data = _compile(cc, source, cache, lib, name, headers=extra, base_flags=flags)
+            if isinstance(data, str):
+                raise RuntimeError(data)
+            why = _elf_problem(data)
+            if why is not None:
+                raise RuntimeError(f"the freshly compiled {lib} {why}")
+            return _private_copy(data, lib, _keep(cache, lib, data))
+    except _Refused as e:
+        raise RuntimeError(f"cannot build {name}: no folder can hold {lib} ({e})") from None
+    except OSError as e:
+        raise RuntimeError(f"cannot build {name}: no folder can hold {lib} ({e.strerror or e})") from None
 
 
 def forget_loaded() -> None:
@@ -406,15 +785,16 @@ def forget_loaded() -> None:
 def library_files(exclude=()) -> list[tuple[str, bytes, str, str]]:
     """(file name, bytes, sha256, source key) of every library this process has loaded, to ship to workers.
 
-    Libraries whose file name is in ``exclude`` (already shipped) are left out unread.
+    The bytes are those of the private copy that was loaded. Libraries whose file name is in
+    ``exclude`` (already shipped) are left out unread.
     """
     out, seen = [], set(exclude)
-    for lib, portable in _files.values():
-        if lib.name in seen:
+    for lib, copy, portable in _files.values():
+        if lib in seen:
             continue
-        seen.add(lib.name)
-        data = lib.read_bytes()
-        out.append((lib.name, data, hashlib.sha256(data).hexdigest(), portable))
+        seen.add(lib)
+        data = copy.read_bytes()
+        out.append((lib, data, hashlib.sha256(data).hexdigest(), portable))
     return out
 
 
@@ -423,7 +803,9 @@ def install_library_files(items) -> list[Path]:
 
     ``items`` are (file name, bytes, sha256) or (file name, bytes, sha256, source key), as
     ``library_files`` gives them. With a source key, this process then loads that library
-    for that source instead of compiling its own (see the module docstring).
+    (from its private copy) for that source instead of compiling its own (see the module
+    docstring). Returns where each library was stored (its private copy where no cache
+    could be written).
 
     Raises
     ------
@@ -431,21 +813,26 @@ def install_library_files(items) -> list[Path]:
         When a library's bytes do not match its SHA-256, or its name is not a plain ``*.so``
         file name; nothing of that library is written.
     """
-    from rprs.files import write_bytes, write_text
-
-    base = cache_dir()
     done = []
-    for item in items:
-        name, data, digest = item[:3]
-        if hashlib.sha256(data).hexdigest() != digest or "/" in name or not name.endswith(".so"):
-            raise ValueError(f"shipped library {name!r} does not match its SHA-256; refused")
-        lib = base / name
-        if not (lib.exists() and _verified(lib) and _sha256(lib) == digest):
-            write_text(_sidecar(lib), digest + "\n")
-            write_bytes(lib, data)
-        if len(item) > 3 and item[3]:
-            _shipped[str(item[3])] = lib
-        done.append(lib)
+    try:
+        with _opened() as cache:
+            for item in items:
+                name, data, digest = item[:3]
+                if hashlib.sha256(data).hexdigest() != digest:
+                    raise ValueError(f"shipped library {name!r} does not match its SHA-256; refused")
+                if "/" in name or "\0" in name or name.startswith(".") or not name.endswith(".so"):
+                    raise ValueError(f"shipped library {name!r} is not a plain *.so file name; refused")
+                where = cache.path if _read_entry(cache, name) == data else _keep(cache, name, data)
+                copy = _private_copy(data, name, where)
+                if len(item) > 3 and item[3]:
+                    why = _elf_problem(data)
+                    if why is None:
+                        _shipped[str(item[3])] = (name, copy)
+                    else:
+                        notice(("shipped", name), f"the shipped library {name} {why}; building this process's own")
+                done.append(copy if where is None else where / name)
+    except (_Refused, OSError) as e:
+        notice(("install", str(e)), f"shipped libraries cannot be installed ({e}); building this process's own")
     return done
 
 
@@ -460,5 +847,6 @@ __all__ = [
     "library_files",
     "install_library_files",
     "forget_loaded",
+    "move_aside",
     "source_key",
 ]

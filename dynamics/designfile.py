@@ -17,7 +17,9 @@ Layout (``"format": "rprs-design/1"``)::
 
 Everything is SI. Floats are written with Python's shortest round-trip repr, so a file
 reads back to exactly the numbers that were saved. A file that is missing, malformed
-or of an unknown format raises ``DesignFileError``, which names the field.
+or of an unknown format raises ``DesignFileError``, which names the field; so does a key
+given twice (JSON would keep the last silently), and a value outside its physical range
+(limits that would certify singular poses, a body without mass or inertia).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from pathlib import Path
 from rprs.files import write_text
 from rprs.jsonout import dumps, loads_strict
 
-from .params import INERTIA_FIELDS, Geometry, Inertia, ReachLimits
+from .params import INERTIA_FIELDS, Geometry, Inertia, ParameterError, ReachLimits
 
 FORMAT = "rprs-design/1"
 FIELDS = ("format", "geometry", "limits", "inertia", "certified_for", "certificate", "provenance")
@@ -78,7 +80,13 @@ class DesignFile:
         except (OSError, UnicodeDecodeError) as e:
             raise DesignFileError(f"design file {p}: cannot read it ({e})") from None
         try:
-            d = loads_strict(text)
+            d = loads_strict(text, object_pairs_hook=_unique_keys)
+        except _RepeatedKey as e:
+            raise DesignFileError(f"design file {p}: {e}") from None
+        except RecursionError:
+            raise DesignFileError(
+                f"design file {p}: not valid JSON here: nested too deeply to read (a design file is a few levels deep)"
+            ) from None
         except ValueError as e:
             raise DesignFileError(f"design file {p}: not valid JSON ({e})") from None
         return DesignFile.from_dict(d, str(p))
@@ -178,7 +186,36 @@ def _refuse_unknown(section: dict, fields, where: str, parent: str | None = None
         raise DesignFileError(f"{where}: unknown field(s) {names}; {parent or 'the file'} has {', '.join(fields)}")
 
 
+class _RepeatedKey(ValueError):
+    pass
+
+
+def _unique_keys(pairs) -> dict:
+    """A JSON object whose keys are all different: json keeps the last of two silently."""
+    seen = set()
+    for key, _ in pairs:
+        if key in seen:
+            names = list(dict.fromkeys(k for k, _ in pairs))
+            keys = ", ".join(names[:8]) + (", ..." if len(names) > 8 else "")
+            raise _RepeatedKey(f"key {key!r} is given twice (in the object with {keys}); keep one")
+        seen.add(key)
+    return dict(pairs)
+
+
 _MISSING = object()
+
+
+def _finite(v, name: str, where: str) -> float | None:
+    """v as a float, or None unless it is a finite number (an int too large for a double is not)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return None
+    try:
+        x = float(v)
+    except OverflowError:
+        raise DesignFileError(
+            f"{where}: field {name!r} must be a finite number, got an integer of {len(str(abs(v)))} digits"
+        ) from None
+    return x if math.isfinite(x) else None
 
 
 def _number(section, key, where, parent, default=_MISSING):
@@ -187,25 +224,28 @@ def _number(section, key, where, parent, default=_MISSING):
         if default is _MISSING:
             raise DesignFileError(f"{where}: field '{parent}.{key}' is missing")
         return default
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise DesignFileError(f"{where}: field '{parent}.{key}' must be a finite number, got {v!r}")
-    return float(v)
+    x = _finite(v, f"{parent}.{key}", where)
+    if x is None:
+        shown = repr(v) if len(repr(v)) <= 60 else f"{type(v).__name__} {repr(v)[:40]}..."
+        raise DesignFileError(f"{where}: field '{parent}.{key}' must be a finite number, got {shown}")
+    return x
 
 
 def _psi(g, where):
     v = g.get("psi", _MISSING)
     if v is _MISSING:
         return Geometry.__dataclass_fields__["psi"].default
-    if not (
-        isinstance(v, list) and len(v) == 3 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
-    ):
-        raise DesignFileError(f"{where}: field 'geometry.psi' must be a list of three angles in rad")
-    return tuple(float(x) for x in v)
+    angles = [_finite(x, "geometry.psi", where) for x in v] if isinstance(v, list) and len(v) == 3 else None
+    if angles is None or None in angles:
+        raise DesignFileError(f"{where}: field 'geometry.psi' must be a list of three finite angles in rad")
+    return tuple(angles)
 
 
 def _build(cls, where, parent, values):
     try:
         return cls(**values)
+    except ParameterError as e:
+        raise DesignFileError(f"{where}: field '{parent}.{e.field}' {e.message}") from None
     except ValueError as e:
         raise DesignFileError(f"{where}: field '{parent}': {e}") from None
 

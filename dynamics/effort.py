@@ -12,6 +12,8 @@ only to bound memory: there is no loop over designs.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -20,12 +22,15 @@ import numpy as np
 from rprs.runtime import memo
 
 from .params import TABLE2, Friction, Geometry, GeometryBatch, Inertia
+from .paths import check_times
 
 if TYPE_CHECKING:
     from .paths import ReferencePath
 
 TS = 1e-3  # s, the control period at which SPEC takes the efforts
 BLOCK = 1 << 16  # columns (designs x samples) per mapped call
+CHUNK = 1 << 16  # samples of a pose trajectory held at once (pose_chunks): memory bounded, whatever its length
+MAX_SAMPLES = 10**10  # control periods of a task at most, as for a simulation (rprs simulate)
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,22 +53,67 @@ class TaskSamples:
     @staticmethod
     def from_poses(table: np.ndarray, Ts: float = TS) -> TaskSamples:
         """From a pose file (``paths.read_poses``): with a T column, a cubic spline through the poses,
-        sampled at Ts (rates and accelerations from the spline); without one, each pose held still."""
-        table = np.asarray(table, dtype=float)
-        if table.shape[1] == 6:
-            z = np.zeros_like(table)
-            return TaskSamples(np.arange(len(table)) * 0.0, table, z, z.copy())
-        from scipy.interpolate import CubicSpline
+        sampled at Ts and at every pose's own time (rates and accelerations from the spline);
+        without one, each pose held still. ``pose_chunks`` gives the same samples a piece at a time."""
+        return TaskSamples.concatenate(list(pose_chunks(table, Ts)))
 
-        T, poses = table[:, 0], table[:, 1:]
-        if len(T) < 2:
-            raise ValueError("a timed pose file needs at least two rows")
-        spline = CubicSpline(T, poses, axis=0, bc_type="natural")
-        t = T[0] + np.arange(int(np.floor((T[-1] - T[0]) / Ts + 1e-9)) + 1) * Ts
-        return TaskSamples(t, spline(t), spline(t, 1), spline(t, 2))
+    @staticmethod
+    def concatenate(parts) -> TaskSamples:
+        """One task from consecutive pieces of it."""
+        return TaskSamples(*(np.concatenate([getattr(p, k) for p in parts]) for k in ("t", "mu", "dmu", "ddmu")))
 
     def __len__(self) -> int:
         return len(self.t)
+
+
+def check_pose_table(table: np.ndarray, Ts: float = TS) -> np.ndarray:
+    """The pose table (``paths.read_poses``) as floats, or ValueError: its shape, its times, the bound.
+
+    A timed table may span at most MAX_SAMPLES control periods.
+    """
+    table = np.asarray(table, dtype=float)
+    if table.ndim != 2 or table.shape[1] not in (6, 7) or len(table) == 0:
+        raise ValueError("a pose table has rows of X Y Z ALPHA BETA GAMMA, with the time T first if timed")
+    if table.shape[1] == 7:
+        T = table[:, 0]
+        if len(T) < 2:
+            raise ValueError("a timed pose file needs at least two rows")
+        check_times(T)
+        span = float(T[-1] - T[0])
+        if span / Ts > MAX_SAMPLES:
+            raise ValueError(
+                f"the poses span {span:g} s, {span / Ts:.3g} samples at {Ts * 1e3:g} ms; efforts are taken "
+                f"over at most {MAX_SAMPLES:.0e} samples (about {int(MAX_SAMPLES * TS / 86400)} days at 1 ms), "
+                "as simulate runs at most that many steps"
+            )
+    return table
+
+
+def pose_chunks(table: np.ndarray, Ts: float = TS, chunk: int = CHUNK) -> Iterator[TaskSamples]:
+    """The samples of a pose table (``paths.read_poses``), at most about ``chunk`` at a time, in order of time.
+
+    With a T column: a natural cubic spline through the poses, at every multiple of Ts from the
+    first time and at each pose's own time, so that every pose of the file is a sample whatever
+    the spacing of the times; without one, each pose held still (rates and accelerations zero,
+    t = 0). Memory stays bounded however long the task; more than MAX_SAMPLES is a ValueError.
+    """
+    table = check_pose_table(table, Ts)
+    if table.shape[1] == 6:
+        for a in range(0, len(table), chunk):
+            mu = table[a : a + chunk]
+            yield TaskSamples(np.zeros(len(mu)), mu, np.zeros_like(mu), np.zeros_like(mu))
+        return
+    from scipy.interpolate import CubicSpline
+
+    T, poses = table[:, 0], table[:, 1:]
+    spline = CubicSpline(T, poses, axis=0, bc_type="natural")
+    n = math.floor((T[-1] - T[0]) / Ts + 1e-9) + 1
+    for a in range(0, n, chunk):
+        b = min(a + chunk, n)
+        lo, hi = T[0] + a * Ts, (T[0] + b * Ts if b < n else math.inf)
+        knots = T[np.searchsorted(T, lo) : np.searchsorted(T, hi)]
+        t = np.union1d(T[0] + np.arange(a, b) * Ts, knots)
+        yield TaskSamples(t, spline(t), spline(t, 1), spline(t, 2))
 
 
 @dataclass
@@ -87,6 +137,21 @@ class Efforts:
     def peak_force(self) -> np.ndarray:
         """The SPEC's peak prismatic effort per design, N: max over time and legs of |rho_d_i|."""
         return self.peak[:, 3:].max(axis=1)
+
+    @staticmethod
+    def merge(parts: list[Efforts], counts) -> Efforts:
+        """The efforts along a whole task from those along its consecutive pieces of ``counts`` samples."""
+        peaks = np.stack([e.peak for e in parts])  # (pieces, D, 6)
+        k = np.argmax(peaks, axis=0)[None]  # the first piece with the peak: the earliest, as in one call
+        n = np.asarray(counts, dtype=float)[:, None, None]
+        ms = np.sum(np.stack([e.rms for e in parts]) ** 2 * n, axis=0) / n.sum()
+        rho = None if any(e.rho is None for e in parts) else np.concatenate([e.rho for e in parts], axis=1)
+        return Efforts(
+            np.take_along_axis(peaks, k, axis=0)[0],
+            np.take_along_axis(np.stack([e.peak_time for e in parts]), k, axis=0)[0],
+            np.sqrt(ms),
+            rho,
+        )
 
 
 @memo
@@ -154,4 +219,4 @@ def efforts(
     return Efforts(peak, peak_t, np.sqrt(sq / N), rho_all)
 
 
-__all__ = ["TaskSamples", "Efforts", "efforts", "TS"]
+__all__ = ["TaskSamples", "Efforts", "efforts", "pose_chunks", "check_pose_table", "TS", "CHUNK", "MAX_SAMPLES"]

@@ -672,7 +672,8 @@ def _regula_falsi(f, lo, hi, flo, fhi, ftol: float = 1e-13, max_iter: int = 12):
     best = np.where(np.abs(flo) <= np.abs(fhi), lo, hi)
     fbest = np.minimum(np.abs(flo), np.abs(fhi))
     for _ in range(max_iter):
-        if fbest.max() <= ftol:
+        # Not fbest.max(): where no bracket changes sign there are no brackets at all.
+        if not (fbest > ftol).any():
             break
         den = fhi - flo
         flat = den == 0  # a converged bracket, both ends at the root

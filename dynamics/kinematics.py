@@ -295,8 +295,11 @@ def home_det_constant(b: GeometryBatch) -> np.ndarray:
     l = np.asarray(b.l, dtype=float)[:, None]
     zero = np.zeros_like(r)
     home_cols = [zero, zero, b.delta + l / math.sqrt(2.0), zero, zero, zero]
-    Jl = leg_kernel(home_cols, r, l, b.delta, b.psi, NUMPY, True)[4]
-    return np.linalg.det(_assemble(Jl, r.shape))[:, 0]
+    # A platform radius so small that r^2 underflows puts every joint on the axis at home: K is then
+    # not finite, and s_of_det says "undefined" (-inf) for every pose of that design.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        Jl = leg_kernel(home_cols, r, l, b.delta, b.psi, NUMPY, True)[4]
+        return np.linalg.det(_assemble(Jl, r.shape))[:, 0]
 
 
 def _singularity(mu2: np.ndarray, b: GeometryBatch, legs: _Legs | None = None) -> np.ndarray:
@@ -304,7 +307,7 @@ def _singularity(mu2: np.ndarray, b: GeometryBatch, legs: _Legs | None = None) -
 
     det J(mu_home) at the pose's height is K tan^3(phi) (``home_det_constant``).
     """
-    with np.errstate(invalid="ignore", over="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # J is inf where the IK is undefined
         det = np.linalg.det(_jacobian(mu2, b, legs=legs))
     return s_of_det(
         det, mu2[None, :, 2] - b.delta, np.asarray(b.l, dtype=float)[:, None], home_det_constant(b)[:, None]

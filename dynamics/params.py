@@ -25,9 +25,25 @@ MAX_LENGTH = 10.0  # m
 # times the truth, are far beyond this robot; past them the numbers are overflow, not physics.
 MAX_PAYLOAD = 1000.0  # kg
 MAX_ESTIMATE_SCALE = 10.0
+# Any one body: no heavier than the largest payload, and no larger an inertia than that mass at the
+# largest length. Within these the efforts stay far from overflow (1e308 inertias gave inf torques).
+MAX_MASS = MAX_PAYLOAD  # kg
+MAX_INERTIA = MAX_MASS * MAX_LENGTH**2  # kg m^2
 
 # The geometry vector that the compiled model takes, in this order.
 GEOMETRY_FIELDS = ("r", "l", "d_max", "delta", "R")
+
+
+class ParameterError(ValueError):
+    """A parameter outside its physical range: ``field`` names it, ``message`` says what it must be."""
+
+    def __init__(self, what: str, field: str, message: str):
+        super().__init__(f"{what}: {field} {message}")
+        self.what, self.field, self.message = what, field, message
+
+
+def _finite_number(value) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
 
 
 def check_non_negative(obj, names, what: str) -> None:
@@ -44,7 +60,7 @@ def _length(name: str, value, positive: bool = True) -> None:
         ok = value > 0
     if not ok:
         kind = "a positive finite length" if positive else "a finite length"
-        raise ValueError(f"geometry: {name} must be {kind} of at most {MAX_LENGTH:g} m, got {value}")
+        raise ParameterError("geometry", name, f"must be {kind} of at most {MAX_LENGTH:g} m, got {value}")
 
 
 @dataclass(frozen=True)
@@ -81,7 +97,7 @@ class Geometry:
         if self.R is not None:
             _length("R", self.R)
         if len(self.psi) != 3 or not all(math.isfinite(p) for p in self.psi):
-            raise ValueError("geometry: psi needs three finite angles in rad")
+            raise ParameterError("geometry", "psi", "needs three finite angles in rad")
         object.__setattr__(self, "psi", tuple(float(p) for p in self.psi))
 
     @property
@@ -167,18 +183,45 @@ class ReachLimits:
     stroke_reserve: float = 0.0
 
     def __post_init__(self):
-        values = dataclasses.astuple(self)
-        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
-            raise ValueError(f"reach limits must be finite numbers, got {values}")
-        if not 0 <= self.phi_min < self.phi_max <= math.pi / 2:
-            raise ValueError("reach limits: need 0 <= phi_min < phi_max <= 90 deg")
-        if self.rho_min < 0:
-            raise ValueError("reach limits: rho_min must be non-negative")
-        if not 0 <= self.stroke_reserve <= 1.0:
-            raise ValueError("reach limits: stroke_reserve must be within [0, 1] m")
+        # Each limit within the range where it means what SPEC section 1 says: a limit at its
+        # singular end (phi 0 or 90 deg, rho 0, s 0) or past it would certify singular poses.
+        def need(ok: bool, name: str, what: str, why: str = "") -> None:
+            if not ok:
+                value = getattr(self, name)
+                shown = f"{value!r} rad ({math.degrees(value):.6g} deg)" if name.startswith("phi") else repr(value)
+                raise ParameterError("reach limits", name, f"must be {what}, got {shown}" + (f": {why}" if why else ""))
+
+        for f in dataclasses.fields(self):
+            if not _finite_number(getattr(self, f.name)):
+                raise ParameterError("reach limits", f.name, f"must be a finite number, got {getattr(self, f.name)!r}")
+        need(
+            0 < self.phi_min < math.pi / 2,
+            "phi_min",
+            "within (0, 90) deg",
+            "a horizontal link is a forward singularity",
+        )
+        need(
+            self.phi_min < self.phi_max < math.pi / 2,
+            "phi_max",
+            "above phi_min and below 90 deg",
+            "a vertical link is an inverse singularity",
+        )
+        need(
+            0 < self.rho_min <= MAX_LENGTH,
+            "rho_min",
+            f"a positive length of at most {MAX_LENGTH:g} m",
+            "at rho = 0 the spherical joint is on the rotary axis and theta is undefined",
+        )
+        need(0 < self.s_min < 1, "s_min", "within (0, 1)", "s = det J / det J(home) is 1 at home and 0 where singular")
+        need(0 <= self.stroke_reserve <= 1.0, "stroke_reserve", "within [0, 1] m")
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    def changed(self) -> dict:
+        """The limits that differ from SPEC's defaults, by name (SI)."""
+        default = ReachLimits()
+        return {k: v for k, v in self.as_dict().items() if v != getattr(default, k)}
 
 
 # Inertial parameter vector p, in this order everywhere (generated functions take it as input).
@@ -205,7 +248,17 @@ class Inertia:
     I_pz: float = 0.03
 
     def __post_init__(self):
-        check_non_negative(self, INERTIA_FIELDS, "inertia")
+        # MuJoCo refuses a body without mass or inertia, and past the bounds the efforts overflow.
+        for name in INERTIA_FIELDS:
+            value = getattr(self, name)
+            if name == "payload":
+                ok, what = _finite_number(value) and 0 <= value <= MAX_PAYLOAD, f"within [0, {MAX_PAYLOAD:g}] kg"
+            elif name.startswith("m_"):
+                ok, what = _finite_number(value) and 0 < value <= MAX_MASS, f"a mass within (0, {MAX_MASS:g}] kg"
+            else:
+                ok, what = _finite_number(value) and 0 < value <= MAX_INERTIA, f"within (0, {MAX_INERTIA:g}] kg m^2"
+            if not ok:
+                raise ParameterError("inertia", name, f"must be {what}, got {value!r}")
 
     def vector(self) -> np.ndarray:
         """The parameter vector p that generated functions take, ordered as INERTIA_FIELDS."""
@@ -217,7 +270,10 @@ class Inertia:
             raise ValueError(f"estimate scale must be within (0, {MAX_ESTIMATE_SCALE:g}], got {k}")
         values = {f: getattr(self, f) * k for f in INERTIA_FIELDS}
         values["payload"] = 0.0
-        return Inertia(**values)
+        try:
+            return Inertia(**values)
+        except ParameterError as e:  # a body near a bound, scaled past it
+            raise ParameterError("estimate", e.field, f"at scale {k:g}: {e.message}") from None
 
     def with_payload(self, kg: float) -> Inertia:
         """The same bodies carrying kg at P (within [0, MAX_PAYLOAD])."""
@@ -236,11 +292,17 @@ class Inertia:
 
     def warn_if_not_rigid(self) -> None:
         """Warn once per process that Table 2's platform inertia is not a rigid body's."""
+        a, b, c = self.I_px, self.I_py, self.I_pz
         if not self.is_rigid_body_platform:
             warn_once(
                 "platform inertia",
                 f"platform inertia diag({self.I_px}, {self.I_py}, {self.I_pz}) breaks the rigid-body "
-                "triangle inequality; no real body has it (kept as the paper's Table 2)",
+                "triangle inequality; no real body has it "
+                + (
+                    "(kept as the paper's Table 2)"
+                    if (a, b, c) == (Inertia.I_px, Inertia.I_py, Inertia.I_pz)
+                    else "(kept as given)"
+                ),
             )
 
 
@@ -339,6 +401,9 @@ __all__ = [
     "MAX_LENGTH",
     "MAX_PAYLOAD",
     "MAX_ESTIMATE_SCALE",
+    "MAX_MASS",
+    "MAX_INERTIA",
+    "ParameterError",
     "GEOMETRY_FIELDS",
     "Geometry",
     "GeometryBatch",

@@ -7,6 +7,8 @@ are tasks too: the sizing certifies designs along them, and the controllers trac
 from __future__ import annotations
 
 import math
+import re
+import warnings
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -187,61 +189,118 @@ def from_description(d: dict) -> Circle | Polygon:
 
 
 def read_table(path, columns, optional=()) -> np.ndarray:
-    """Rows of numbers from a CSV file, in the order of ``columns`` (then any ``optional`` ones present).
+    """Rows of numbers from a CSV file with a header row: ``optional`` columns present, then ``columns``.
 
-    A header row is optional; with one, the columns may come in any order (names are
-    case-insensitive) and the optional columns are read too, placed first. Without one,
-    the first len(columns) fields of each row are read in order. Raises ValueError
-    naming the row and column of any bad entry.
+    The one reader of the toolkit's tables (pose files, joint logs). The first row must
+    name the columns: in any order, case-insensitive, a UTF-8 byte-order mark allowed;
+    columns it does not name are ignored, and none may be named twice. Raises ValueError
+    naming the file and what to change: a missing header or column, a repeated column, or
+    the row (its line in the file) and column of an entry that is not a finite number.
     """
-    import csv
+    import pandas as pd
 
-    with open(path, newline="") as f:
-        rows = [r for r in csv.reader(f) if r and any(x.strip() for x in r)]
-    if not rows:
-        raise ValueError(f"{path}: no rows (the file is empty)")
-    header = [x.strip().upper() for x in rows[0]]
-    has_header = any(not _is_number(x) for x in header)
-    if has_header:
-        missing = [x for x in columns if x not in header]
-        if missing:
-            raise ValueError(f"{path}: the header lacks column(s) {', '.join(missing)} (need {' '.join(columns)})")
-        cols = [x for x in optional if x in header] + list(columns)
-        idx = [header.index(x) for x in cols]
-        rows = rows[1:]
-    else:
-        cols, idx = list(columns), list(range(len(columns)))
-    if not rows:
+    want = ",".join(columns) + (f"; optionally {','.join(optional)}" if optional else "")
+    text = {"dtype": str, "keep_default_na": False, "encoding": "utf-8-sig", "header": None}
+    try:
+        first = pd.read_csv(path, nrows=1, **text).to_numpy(dtype=object)[0]  # the first line that is not blank
+    except pd.errors.EmptyDataError:
+        raise ValueError(f"{path}: no rows (the file is empty)") from None
+    header = [str(x).strip().upper() for x in first]
+    if all(_is_number(x) for x in header if x):
+        raise ValueError(f"{path}: the first row is not a header; start the file with one naming the columns {want}")
+    for name in dict.fromkeys(x for x in header if x):
+        where = [k + 1 for k, x in enumerate(header) if x == name]
+        if len(where) > 1:
+            raise ValueError(
+                f"{path}: the header names column {name} {len(where)} times (fields {', '.join(map(str, where))}); "
+                "keep one"
+            )
+    missing = [x for x in columns if x not in header]
+    if missing:
+        raise ValueError(f"{path}: the header lacks column(s) {', '.join(missing)} (need {want})")
+    cols = [x for x in optional if x in header] + list(columns)
+    idx = [header.index(x) for x in cols]
+    try:  # the common case at pandas' speed, each number read as Python's float() reads it
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", pd.errors.ParserWarning)  # rows longer than the header
+            data = pd.read_csv(
+                path,
+                header=0,
+                index_col=False,
+                dtype=dict.fromkeys(idx, float),
+                encoding="utf-8-sig",
+                **_exact_floats(pd),
+            )
+        out = data.iloc[:, idx].to_numpy(dtype=float)
+    except (ValueError, pd.errors.ParserWarning):
+        out = None
+    if out is not None and len(out) and np.isfinite(out).all():
+        return out
+    return _read_cells(path, cols, idx, text)  # find and name what is wrong, or read what the fast path could not
+
+
+def _exact_floats(pd) -> dict:
+    """read_csv's option for numbers read as Python reads them: pandas 3 does by default (and deprecates it)."""
+    return {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
+
+
+def _read_cells(path, cols, idx, text) -> np.ndarray:
+    """``read_table``'s careful path: every cell as text, each bad one named by its line in the file."""
+    import pandas as pd
+
+    try:
+        raw = pd.read_csv(path, skip_blank_lines=False, **text)
+    except pd.errors.ParserError as e:
+        m = re.search(r"Expected (\d+) fields in line (\d+), saw (\d+)", str(e))
+        why = f"row {m[2]} has {m[3]} fields, the header {m[1]}" if m else str(e).splitlines()[-1]
+        raise ValueError(f"{path}: {why}") from None
+    blank = np.ones(len(raw), dtype=bool)
+    for k in raw.columns:
+        blank &= (raw[k].str.strip() == "").to_numpy(dtype=bool)
+    rows = np.flatnonzero(~blank)[1:]  # line k + 1 of the file; the first is the header
+    if len(rows) == 0:
         raise ValueError(f"{path}: a header but no rows")
-    first = 2 if has_header else 1
-    out = np.empty((len(rows), len(cols)))
-    for i, r in enumerate(rows):
-        if len(r) < max(idx) + 1:
-            raise ValueError(f"{path}: row {i + first} has {len(r)} columns, need {max(idx) + 1}")
-        for j, (name, k) in enumerate(zip(cols, idx)):
-            text = r[k].strip()
-            try:
-                v = float(text)
-            except ValueError:
-                raise ValueError(f"{path}: row {i + first}, column {name}: {text!r} is not a number") from None
-            if not math.isfinite(v):
-                raise ValueError(f"{path}: row {i + first}, column {name}: {text!r} is not finite")
-            out[i, j] = v
+    cells = raw.to_numpy(dtype=object)[np.ix_(rows, idx)]
+    out = np.empty(cells.shape)
+    for (i, j), cell in np.ndenumerate(cells):
+        cell = str(cell).strip()
+        where = f"{path}: row {rows[i] + 1}, column {cols[j]}"
+        if not cell:
+            raise ValueError(f"{where}: the cell is empty")
+        try:
+            out[i, j] = float(cell)
+        except ValueError:
+            raise ValueError(f"{where}: {cell!r} is not a number") from None
+        if not math.isfinite(out[i, j]):
+            raise ValueError(f"{where}: {cell!r} is not finite")
     return out
 
 
 def read_poses(path) -> np.ndarray:
     """Poses from a CSV file: X Y Z in m, ALPHA BETA GAMMA in deg, one row per pose (SI on return).
 
-    A header row is optional; with one, the columns may come in any order and a column T
-    (s) may give each pose's time. Returns (N, 6), or (N, 7) with the times first when the
-    file has a T column.
+    The header row names the columns, in any order (``read_table``); a column T (s) may
+    give each pose's time. Returns (N, 6), or (N, 7) with the times first when the file
+    has a T column.
     """
     out = read_table(path, POSE_COLUMNS, optional=("T",))
     out[:, -3:] *= DEG
-    if out.shape[1] == 7 and np.any(np.diff(out[:, 0]) <= 0):
-        raise ValueError(f"{path}: the times T must increase from row to row")
+    if out.shape[1] == 7:
+        try:
+            check_times(out[:, 0])
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
     return out
+
+
+def check_times(T) -> None:
+    """ValueError unless the times T (s) of a pose table rise from each pose to the next."""
+    bad = np.flatnonzero(np.diff(np.asarray(T, dtype=float)) <= 0)
+    if len(bad):
+        k = int(bad[0])
+        raise ValueError(
+            f"the times T must increase from pose to pose; pose {k + 2} has T = {T[k + 1]:g} s after {T[k]:g} s"
+        )
 
 
 def _is_number(text: str) -> bool:
@@ -261,5 +320,6 @@ __all__ = [
     "from_description",
     "read_poses",
     "read_table",
+    "check_times",
     "POSE_COLUMNS",
 ]

@@ -1,22 +1,48 @@
-"""What every study shares: atomic files, Markdown tables, and its command line."""
+"""What every study shares: atomic files, Markdown tables, and its command line.
+
+A study run from its command line (``run_study``) never replaces an earlier result unless
+it succeeds: while it runs, each file it writes (``write_text``, ``save_figure``) goes
+beside its name, under ``rprs.files.incomplete_name`` (``sensitivity.incomplete.csv``),
+and only a study that ends well renames them onto their names. One that fails or is
+interrupted leaves them there, says so, and leaves the earlier results as they were.
+Called as a function (``main(out_dir, budget)``), a study writes its files directly.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from rprs.files import atomic_write, write_text
+from rprs import runtime
+from rprs.files import atomic_write, incomplete_name, put_in_place
 
 __all__ = ["write_text", "save_figure", "markdown_table", "run_study", "fmt"]
 
+# While run_study runs a study: each file it wrote -> where it is until the study ends well.
+_pending: dict[Path, Path] | None = None
+
+
+def _write(path, write) -> Path:
+    """``atomic_write(path, write)``, under the incomplete name while run_study runs (see the module)."""
+    path = Path(path)
+    if _pending is None:
+        return atomic_write(path, write)
+    if runtime.interrupted():  # swallowed somewhere in the study: stop at its next file, not at its end
+        raise KeyboardInterrupt("interrupted")
+    _pending[path] = atomic_write(incomplete_name(path), write)
+    return path
+
+
+def write_text(path, text: str) -> Path:
+    """Write text atomically (under the incomplete name until a study run by run_study succeeds)."""
+    return _write(path, lambda tmp: tmp.write_text(text))
+
 
 def save_figure(fig, path: Path, dpi: int = 120) -> Path:
-    """Save a matplotlib figure atomically, then close it."""
+    """Save a matplotlib figure atomically (as ``write_text``), then close it."""
     import matplotlib.pyplot as plt
 
     try:
-        return atomic_write(
-            path, lambda tmp: fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format=Path(path).suffix[1:])
-        )
+        return _write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format=Path(path).suffix[1:]))
     finally:
         plt.close(fig)
 
@@ -109,9 +135,14 @@ def run_study(
         ap.error(f"--out: {e}")
     from rprs.parallel import SchedulerError
 
+    global _pending
     stopped = False
+    _pending = {}
     try:
         main(out, "quick" if quick else "full", **a)
+        if not was_interrupted():
+            for final, part in _pending.items():  # the study ended well: its files take their names
+                put_in_place(part, final)
     except (KeyboardInterrupt, Exception) as e:  # noqa: BLE001 - one line for a bug, the traceback with --debug
         stopped = is_interrupt(e)
         if not stopped:
@@ -122,14 +153,21 @@ def run_study(
                 raise
             print(
                 f"{name}: internal error: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''} "
-                "(run again with --debug for the traceback)",
+                f"(run again with --debug for the traceback){_left(True)}",
                 file=sys.stderr,
             )
             sys.exit(3)
     if stopped or was_interrupted():
-        print(
-            f"\n{name}: interrupted; "
-            + (interrupted or "files already written are complete, the rest were not started"),
-            file=sys.stderr,
-        )
+        left = _left(False)
+        said = left or (interrupted or "files already written are complete, the rest were not started")
+        print(f"\n{name}: interrupted; {said}", file=sys.stderr)
         sys.exit(EXIT_INTERRUPTED)
+
+
+def _left(clause: bool) -> str:
+    """What a study that did not succeed left behind, under incomplete names ("" when nothing)."""
+    parts = [str(p) for p in (_pending or {}).values() if p.exists()]
+    if not parts:
+        return ""
+    text = f"what it had is in {', '.join(parts)}; earlier results were left as they were"
+    return f"; {text}" if clause else text

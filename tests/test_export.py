@@ -5,7 +5,11 @@ C law's from the exported sources built by the system compiler. They share only 
 model, so agreement to 1e-12 is agreement of two different programs.
 """
 
+import errno
+import hashlib
+import json
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -19,6 +23,7 @@ from rprs.control.export import (
     export_controller,
     load_law,
     recorded_run,
+    simulate_isolated,
 )
 from rprs.control.laws import CONTROLLERS, TS, Gains
 from rprs.dynamics.params import TABLE2
@@ -282,6 +287,8 @@ def test_gains_of_the_controller_are_baked_in_and_stated(tmp_path):
         (["--controller", "pcwo", "--gains", "10", "2", "10"], "no GAMMA"),
         (["--controller", "pc", "--gains", "10", "2"], "K LAM GAMMA"),
         (["--controller", "pc", "--ts", "0.5"], "--ts"),
+        # A billion steps would be ~1 TB of reference.csv: bounded when the flags are read, with the reason.
+        (["--controller", "pc", "--steps", "1_000_000_000"], "1 to 120000 steps (the whole polygon at 1 ms)"),
     ],
 )
 def test_bad_flags_exit_2_with_one_line(tmp_path, flags, what):
@@ -299,9 +306,10 @@ def test_an_unwritable_dir_is_refused_before_anything_is_generated(tmp_path):
     short = ["--controller", "pc", "--design", "vp", "--l", "0.03"]
     r = rprs("export-controller", *short, "--out", blocker / "sub")
     assert r.returncode == 2 and "a-file" in r.stderr and len(errors(r)) == 1
-    r = rprs("export-controller", *short, "--out", tmp_path / "ok")
+    r = rprs("export-controller", *short, "--out", tmp_path / "ok" / "deeper")
     assert r.returncode == 1 and "reference run" in r.stderr
-    assert not list((tmp_path / "ok").glob("rprs_*"))
+    # A failed first export leaves no folder, not even the empty ones the check of --out made.
+    assert not (tmp_path / "ok").exists()
 
 
 @needs_cc
@@ -310,9 +318,9 @@ def test_a_damaged_cached_library_is_built_again(exports, tmp_path, monkeypatch,
 
     monkeypatch.setenv("RPRS_CACHE_DIR", str(tmp_path))
     folder = exports["pcwo", "vp"]
-    lib = build_library(folder, "pcwo")
-    assert lib.parent == tmp_path
-    lib.write_bytes(b"\x00garbage" * 100)
+    cached = tmp_path / build_library(folder, "pcwo").name  # what is loaded is a private copy of it
+    assert cached.is_file()
+    cached.write_bytes(b"\x00garbage" * 100)
     law = load_law(folder, "pcwo", VP)
     assert "moved aside" in capfd.readouterr().err and list(tmp_path.glob("*.bad-*"))
     law.reset()
@@ -347,3 +355,217 @@ def test_a_design_files_inertia_is_what_the_estimate_scales(tmp_path):
         out,
     )
     assert r.returncode == 2 and "model estimate" in r.stderr and len(errors(r)) == 1
+
+
+# ----------------------------------------------------------------------------- what is built and run, and how
+
+
+@pytest.fixture(scope="module")
+def small_pc(tmp_path_factory):
+    """The PC law of vp with a 10-step reference (its C is that of the 2000-step export: one library)."""
+    return export_controller(tmp_path_factory.mktemp("small") / "pc", "pc", VP, design="vp", steps=10).out
+
+
+def copy_of(folder, to):
+    shutil.copytree(folder, to)
+    return to
+
+
+def rewrite_sources(folder, c_text: str, h_text: str = "/* no constants */\n", **manifest_changes):
+    """Replace the law's sources and give the manifest their new hashes, as someone editing it would."""
+    (folder / "rprs_pc.c").write_text(c_text)
+    (folder / "rprs_pc.h").write_text(h_text)
+    m = json.loads((folder / "rprs_pc.json").read_text())
+    m["files"] = {n: hashlib.sha256((folder / n).read_bytes()).hexdigest() for n in ("rprs_pc.c", "rprs_pc.h")}
+    m.update(manifest_changes)
+    (folder / "rprs_pc.json").write_text(json.dumps(m))
+
+
+def other_user() -> int:
+    """The uid of a user other than this one, created with useradd when running as root (as CI does)."""
+    import pwd
+
+    if os.geteuid() != 0:
+        pytest.skip("needs root, to create another user (useradd) and give a folder to it; CI runs as root")
+    name = "rprs-other"
+    try:
+        return pwd.getpwnam(name).pw_uid
+    except KeyError:
+        pass
+    if shutil.which("useradd") is None:
+        pytest.skip("needs useradd, to create another user")
+    subprocess.run(["useradd", "--no-create-home", "--shell", "/usr/sbin/nologin", name], capture_output=True)
+    return pwd.getpwnam(name).pw_uid  # created here, or by a test running beside this one
+
+
+SIM = ["simulate", "--path", "polygon", "--design", "vp", "--controller", "pc", "--duration", "0.01"]
+
+
+@needs_cc
+def test_a_folder_or_file_that_others_can_write_or_that_is_a_link_is_refused(small_pc, tmp_path):
+    # (file in the folder, or "" for the folder itself; its mode; who could write it)
+    cases = [("", 0o777, "others"), ("", 0o775, "its group"), ("rprs_pc.c", 0o666, "others")]
+    cases += [("rprs_pc.h", 0o664, "its group"), ("rprs_pc.json", 0o646, "others")]
+    for i, (name, mode, who) in enumerate(cases):
+        folder = copy_of(small_pc, tmp_path / f"case{i}")
+        os.chmod(folder / name, mode)
+        with pytest.raises(ValueError, match=f"{re.escape(str(folder / name))} is writable by {who}"):
+            load_law(folder, "pc", VP)
+    # A symbolic link, even to the exported file itself, is not read: what is checked is what is built.
+    linked = copy_of(small_pc, tmp_path / "linked")
+    (linked / "rprs_pc.h").rename(tmp_path / "rprs_pc.h")
+    (linked / "rprs_pc.h").symlink_to(tmp_path / "rprs_pc.h")
+    with pytest.raises(ValueError, match="rprs_pc.h is a symbolic link"):
+        load_law(linked, "pc", VP)
+    # The command: exit 2, one line naming the path.
+    r = rprs(*SIM, "--controller-lib", tmp_path / "case0")
+    assert r.returncode == 2 and len(errors(r)) == 1 and f"{tmp_path / 'case0'} is writable by others" in r.stderr
+
+
+@needs_cc
+def test_a_folder_or_file_of_another_user_is_refused(small_pc, tmp_path):
+    uid = other_user()
+    theirs = copy_of(small_pc, tmp_path / "theirs")
+    os.chown(theirs, uid, -1)
+    with pytest.raises(ValueError, match=f"{re.escape(str(theirs))} belongs to another user"):
+        load_law(theirs, "pc", VP)
+    os.chown(theirs, 0, -1)
+    os.chown(theirs / "rprs_pc.c", uid, -1)
+    with pytest.raises(ValueError, match=f"{re.escape(str(theirs / 'rprs_pc.c'))} belongs to another user"):
+        load_law(theirs, "pc", VP)
+    r = rprs(*SIM, "--controller-lib", theirs, "--json")
+    assert r.returncode == 2 and len(errors(r)) == 1 and "belongs to another user" in r.stderr
+    assert strict_json(r.stdout)["exit"] == 2
+
+
+@needs_cc
+def test_the_sizes_are_the_librarys_and_a_manifest_that_says_otherwise_is_refused(small_pc, tmp_path):
+    law = load_law(small_pc, "pc", VP)
+    assert law.sizes["n_state"] == 12 and law.state.shape == (12,)
+    m = json.loads((small_pc / "rprs_pc.json").read_text())
+    assert law.sizes == m["sizes"]
+    # A zero-length state in the manifest once let the law write past the buffer (and SIGSEGV).
+    edited = copy_of(small_pc, tmp_path / "edited")
+    m["sizes"] = {**m["sizes"], "n_state": 0}
+    (edited / "rprs_pc.json").write_text(json.dumps(m))
+    with pytest.raises(ValueError, match=r"gives the sizes .*'n_state': 0.* has .*'n_state': 12"):
+        load_law(edited, "pc", VP)
+    r = rprs(*SIM, "--controller-lib", edited, "--json")
+    assert r.returncode == 2 and len(errors(r)) == 1 and "n_state" in r.stderr
+    assert strict_json(r.stdout)["ok"] is False
+    # The library's own size is checked too: a state the wrapper does not have is not allocated.
+    odd = copy_of(small_pc, tmp_path / "odd")
+    src = (small_pc / "rprs_pc.c").read_text()
+    rewrite_sources(
+        odd,
+        src.replace("int rprs_pc_n_state(void) { return RPRS_PC_N_STATE; }", "int rprs_pc_n_state(void) { return 3; }"),
+        (small_pc / "rprs_pc.h").read_text(),
+    )
+    assert "return 3;" in (odd / "rprs_pc.c").read_text()
+    with pytest.raises(ValueError, match="a state of 3 doubles"):
+        load_law(odd, "pc", VP)
+    # An export of the first format (sizes from the manifest only) is refused, with what to do.
+    old = copy_of(small_pc, tmp_path / "old")
+    (old / "rprs_pc.json").write_text(json.dumps({**m, "format": "rprs-controller/1"}))
+    with pytest.raises(ValueError, match="rprs-controller/1.*export the law again"):
+        load_law(old, "pc", VP)
+
+
+CRASHING_LAW = """#include "rprs_pc.h"
+void rprs_pc_reset(double state[12]) { int i; for (i = 0; i < 12; ++i) state[i] = 0; }
+int rprs_pc_step(const double mu[6], const double dmu[6], const double ref[18], double state[12], double tau[6],
+                 double rho[6]) {
+  (void)mu; (void)dmu; (void)ref; (void)state; (void)tau; (void)rho;
+  *(volatile double *)0 = 1.0;  /* a bug of the law's own: SIGSEGV */
+  return 0;
+}
+void rprs_pc_eta(const double state[12], double eta[6]) { int i; (void)state; for (i = 0; i < 6; ++i) eta[i] = 0; }
+int rprs_pc_n_state(void) { return 12; }
+int rprs_pc_sz_w(void) { return SZ_W; }
+"""
+
+
+@needs_cc
+def test_a_law_that_crashes_ends_in_one_line_and_exit_3_not_in_a_signal(small_pc, tmp_path):
+    folder = copy_of(small_pc, tmp_path / "crashes")
+    sz_w = json.loads((folder / "rprs_pc.json").read_text())["sizes"]["sz_w"]
+    rewrite_sources(folder, CRASHING_LAW.replace("SZ_W", str(sz_w)))
+    r = rprs(*SIM, "--controller-lib", folder, "--json")
+    assert r.returncode == 3, (r.returncode, r.stderr)
+    out = strict_json(r.stdout)
+    assert out["ok"] is False and out["exit"] == 3 and out["completed"] is False and "SIGSEGV" in out["error"]
+    assert len(errors(r)) == 1 and "the controller library crashed (SIGSEGV)" in errors(r)[0]
+    assert "Traceback" not in r.stderr
+
+
+@needs_cc
+def test_the_law_in_a_child_process_gives_the_numbers_of_the_law_in_this_one(small_pc):
+    from dataclasses import replace
+
+    from rprs.control import Polygon, simulate
+    from rprs.dynamics.kinematics import ReachError
+
+    law = load_law(small_pc, "pc", VP)
+    here = simulate(Polygon(), "pc", VP, duration=0.05, law=law, seed=3)
+    counts, state = dict(law.status_counts), law.state
+    law.reset()
+    there = simulate_isolated(Polygon(), "pc", VP, duration=0.05, law=law, seed=3)
+    assert np.array_equal(there.tau, here.tau) and np.array_equal(there.mu, here.mu)
+    assert there.kappa_rms_mm == here.kappa_rms_mm
+    # What the law counted and where it ended come back from the child.
+    assert dict(law.status_counts) == counts == {"ok": 50} and np.array_equal(law.state, state)
+    # So does an exception, whole (ReachError's violations included).
+    with pytest.raises(ReachError) as e:
+        simulate_isolated(Polygon(), "pc", replace(VP, l=0.03), duration=0.05, law=law)
+    assert e.value.violations
+
+
+@needs_cc
+def test_a_failed_export_leaves_the_earlier_one_byte_for_byte_and_a_failed_first_one_nothing(tmp_path, monkeypatch):
+    import rprs.files
+
+    out = tmp_path / "law"
+    export_controller(out, "pc", VP, design="vp", steps=10)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    calls = []
+
+    def disk_full_after_the_first_file(write):
+        def failing(path, data):
+            calls.append(path)
+            if len(calls) > 1:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+            return write(path, data)
+
+        return failing
+
+    for name in ("write_bytes", "write_text"):  # whichever the export writes with
+        monkeypatch.setattr(rprs.files, name, disk_full_after_the_first_file(getattr(rprs.files, name)))
+    with pytest.raises(OSError, match="No space left"):
+        export_controller(out, "pc", VP, design="vp", estimate_scale=0.5, steps=10)  # another law
+    assert len(calls) == 2
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["law"]  # no staging folder left beside it
+    calls.clear()
+    with pytest.raises(OSError, match="No space left"):
+        export_controller(tmp_path / "first", "pc", VP, design="vp", steps=10)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["law"]
+
+
+@needs_cc
+def test_an_export_replaces_only_an_earlier_export_and_keeps_the_other_laws(tmp_path):
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "todo.txt").write_text("mine")
+    r = rprs("export-controller", "--controller", "pc", "--design", "vp", "--steps", "10", "--out", notes)
+    assert r.returncode == 2 and len(errors(r)) == 1 and "todo.txt, which no export wrote" in r.stderr
+    assert [p.name for p in notes.iterdir()] == ["todo.txt"]
+    # Into a folder of the PC law (built with make, say), CTC: the PC law stays, byte for byte, and loads.
+    out = tmp_path / "laws"
+    export_controller(out, "pc", VP, design="vp", steps=10)
+    (out / "example").write_bytes(b"a build of the PC example")
+    pc = {n: (out / n).read_bytes() for n in ("rprs_pc.c", "rprs_pc.h", "rprs_pc.json")}
+    done = export_controller(out, "ctc", VP, design="vp", steps=10)
+    assert {n: (out / n).read_bytes() for n in pc} == pc
+    assert not (out / "example").exists()  # the PC example's build is not the CTC example's
+    assert sorted(p.name for p in out.iterdir()) == sorted([*done.files, *pc])
+    assert load_law(out, "pc", VP).sizes["n_state"] == 12

@@ -71,13 +71,15 @@ def _wait_for(path, timeout=120):
 
 def test_sigterm_stops_a_study_with_130_and_no_half_written_file(tmp_path):
     p = _start_study(tmp_path)
-    assert _wait_for(tmp_path / "sensitivity.csv"), "the study never wrote its first row"
+    # Until the study ends well, its rows are under the incomplete name: an earlier sensitivity.csv stays.
+    assert _wait_for(tmp_path / "sensitivity.incomplete.csv"), "the study never wrote its first row"
     p.send_signal(signal.SIGTERM)
     out, err = p.communicate(timeout=60)
     assert p.returncode == 130, err
-    assert "interrupted" in err and "Traceback" not in err
+    assert "interrupted" in err and "Traceback" not in err and "sensitivity.incomplete.csv" in err
     assert not [f for f in tmp_path.iterdir() if f.name.startswith(".")]  # no temporary left behind
-    rows = (tmp_path / "sensitivity.csv").read_text().splitlines()
+    assert not (tmp_path / "sensitivity.csv").exists()
+    rows = (tmp_path / "sensitivity.incomplete.csv").read_text().splitlines()
     assert len(rows) >= 2 and all(r.count(",") == rows[0].count(",") for r in rows)  # whole rows only
 
 
@@ -99,7 +101,7 @@ def test_sigint_during_the_imports_exits_130_in_one_line():
 
 def test_a_study_interrupted_by_sigint_exits_130(tmp_path):
     p = _start_study(tmp_path)
-    assert _wait_for(tmp_path / "sensitivity.csv"), "the study never wrote its first row"
+    assert _wait_for(tmp_path / "sensitivity.incomplete.csv"), "the study never wrote its first row"
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=60)
     assert p.returncode == 130 and "Traceback" not in err, err

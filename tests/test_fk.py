@@ -126,6 +126,62 @@ def test_fk_all_at_the_check_pose_lists_the_eight_modes():
     assert [s.mode.working for s in sols] == [True] + [False] * 7
 
 
+def _joints_back(pose, q, geom, lean):
+    """Max |IK(pose) - q| on the branch lean (rad or m): zero when the pose has the joints q."""
+    return float(np.abs(_ref_residual(pose, q, geom, lean)).max())
+
+
+def test_fk_where_no_closure_changes_sign_says_no_pose_exists():
+    # Every arm at theta = 0 with equal strokes: the univariate exists but never changes sign, so
+    # there is no bracket to refine (this once crashed in _regula_falsi on an empty array).
+    q = np.array([0.0, 0.0, 0.0, 0.5, 0.5, 0.5])
+    for geom in (W3, VP):
+        assert fkin.fk_all(q, geom) == []
+        for mode in ("working", "any"):
+            with pytest.raises(fkin.FKError, match="no pose has the joints"):
+                fkin.fk(q, geom, mode=mode)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.sampled_from(["paper-W3", "vp"]), st.integers(0, 2**31 - 1), st.sampled_from([0.2, 0.5]))
+def test_fk_of_reachable_joints_gives_a_pose_with_those_joints(design, seed, tilt):
+    geom = W3 if design == "paper-W3" else VP
+    mu = random_reachable_poses(geom, 1, seed=seed, tilt=tilt)[0]  # reachable by construction
+    q = kin.ik(mu, geom).q
+    sol = fkin.fk(q, geom)
+    assert sol.mode.working
+    assert _joints_back(sol.pose, q, geom, (1, 1, 1)) < 1e-10
+    assert min(pose_gap(s.pose, mu) for s in fkin.fk_all(q, geom)) < 1e-9
+
+
+_ANGLE = st.floats(-4 * math.pi, 4 * math.pi, allow_nan=False)
+_STROKE = st.floats(-0.05, 0.95, allow_nan=False)  # d_max = 0.884 m on both designs
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.sampled_from(["paper-W3", "vp"]), st.tuples(*[_ANGLE] * 3, *[_STROKE] * 3))
+def test_fk_of_any_finite_joints_gives_poses_with_those_joints_or_fkerror(design, q):
+    # Arbitrary joints, mostly with no pose: FK finds poses that have them, or says FKError.
+    geom = W3 if design == "paper-W3" else VP
+    q = np.array(q)
+    if not ((q[3:] >= 0) & (q[3:] <= geom.d_max)).all():
+        for solve in (fkin.fk_all, fkin.fk):
+            with pytest.raises(fkin.FKError, match="stroke d = .* is outside"):
+                solve(q, geom)
+    else:
+        sols = fkin.fk_all(q, geom)
+        for s in sols:
+            assert _joints_back(s.pose, q, geom, s.mode.lean) < 1e-9
+        for mode in ("working", "any"):
+            admitted = [s for s in sols if mode == "any" or s.mode.working]
+            if admitted:
+                sol = fkin.fk(q, geom, mode=mode)
+                assert _joints_back(sol.pose, q, geom, sol.mode.lean) < 1e-9
+            else:
+                with pytest.raises(fkin.FKError, match="no pose has the joints" if not sols else "solution"):
+                    fkin.fk(q, geom, mode=mode)
+
+
 # ----------------------------------------------------------------------------- fk_track
 
 
@@ -239,16 +295,17 @@ def _write(path, rows, header=True):
     return path
 
 
-def test_cli_fk_joints_file_with_and_without_header(tmp_path, joint_log):
+def test_cli_fk_joints_file_with_its_header_and_without_one(tmp_path, joint_log):
     mu, rows = joint_log
     a = rprs("fk", "--joints-file", _write(tmp_path / "h.csv", rows), "--design", "vp", "--json")
     b = rprs("fk", "--joints-file", _write(tmp_path / "n.csv", rows, header=False), "--design", "vp", "--json")
-    assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
+    assert a.returncode == 0, a.stderr
+    # Without a header the columns are not known (a column in front would shift every value): refused.
+    assert b.returncode == 2 and "not a header" in b.stderr and "TH1,TH2,TH3,D1,D2,D3" in b.stderr
     out = strict_json(a.stdout)
     assert out["samples"] == len(rows) and out["failed"] == [] and out["mode_changes"] == []
     assert np.abs(np.array(out["poses"]) - mu).max() < 1e-9
     assert out["modes"][0]["sample"] == 0 and out["modes"][0]["mode"]["working"]
-    assert strict_json(b.stdout)["poses"] == out["poses"]
 
 
 def test_cli_fk_joints_file_writes_poses_in_m_and_deg(tmp_path, joint_log):
@@ -274,9 +331,44 @@ def test_cli_fk_joints_file_with_a_failed_sample_exits_1_with_nulls(tmp_path, jo
     assert out["failed"] == [100] and out["poses"][100] == [None] * 6 and "poses_null_reason" in out
     assert out["s"][100] is None and "s_null_reason" in out
     assert np.abs(np.array(out["poses"][101]) - mu[101]).max() < 1e-9
-    assert (tmp_path / "p.csv").read_text().splitlines()[101] == ",,,,,"
+    # A run that exits 1 writes what it has beside --out, under a name that says so.
+    assert not (tmp_path / "p.csv").exists() and out["csv"] == str(tmp_path / "p.incomplete.csv")
+    assert (tmp_path / "p.incomplete.csv").read_text().splitlines()[101] == ",,,,,"
     text = rprs("fk", "--joints-file", f, "--design", "vp")
     assert text.returncode == 1 and "failed at samples 100" in text.stdout
+
+
+def test_cli_fk_joints_file_judges_every_row_and_keeps_an_earlier_out_byte_for_byte(tmp_path, joint_log):
+    mu, rows = joint_log
+    rows = rows.copy()
+    rows[50] = [0.0, 0.0, 0.0, 0.5, 0.5, 0.5]  # no pose closes these legs (once a crash of the whole log)
+    earlier = tmp_path / "poses.csv"
+    r = rprs("fk", "--joints-file", _write(tmp_path / "ok.csv", rows[:5]), "--design", "vp", "--out", earlier)
+    assert r.returncode == 0, r.stderr
+    before = earlier.read_bytes()
+    assert len(before.splitlines()) == 6  # a result of 5 poses
+    r = rprs("fk", "--joints-file", _write(tmp_path / "j.csv", rows), "--design", "vp", "--out", earlier, "--json")
+    assert r.returncode == 1, r.stderr
+    assert earlier.read_bytes() == before
+    out = strict_json(r.stdout)
+    partial = tmp_path / "poses.incomplete.csv"
+    assert out["failed"] == [50] and out["csv"] == str(partial)
+    ok = np.setdiff1d(np.arange(len(rows)), [50])
+    assert np.abs(np.array([out["poses"][k] for k in ok]) - mu[ok]).max() < 1e-9
+    lines = partial.read_text().splitlines()
+    assert len(lines) == len(rows) + 1 and lines[51] == ",,,,,"
+    said = [x for x in r.stderr.splitlines() if x.strip()]
+    assert len(said) == 1 and "1 of" in said[0] and ", 50 (" in said[0] and str(partial) in said[0]
+
+
+def test_cli_fk_where_no_pose_exists_exits_1_with_one_line():
+    for extra in ((), ("--all",), ("--mode", "any")):
+        r = rprs("fk", "--joints", 0, 0, 0, 0.5, 0.5, 0.5, *extra, "--json")
+        assert r.returncode == 1, r.stderr
+        out = strict_json(r.stdout)
+        assert out["ok"] is False and "no pose has" in out["error"]
+        said = [x for x in r.stderr.splitlines() if x.strip()]
+        assert len(said) == 1 and "cannot close the platform" in said[0]
 
 
 @pytest.mark.parametrize(
@@ -285,7 +377,8 @@ def test_cli_fk_joints_file_with_a_failed_sample_exits_1_with_nulls(tmp_path, jo
         ("TH1,TH2,TH3,D1,D2\n0,120,-120,0.5,0.5\n", "lacks column"),
         ("TH1,TH2,TH3,D1,D2,D3\n0,120,-120,0.5,0.5,abc\n", "not a number"),
         ("TH1,TH2,TH3,D1,D2,D3\n", "no rows"),
-        ("0,120,-120,0.5,0.5\n", "has 5 columns"),
+        ("0,120,-120,0.5,0.5,0.5\n", "not a header"),
+        ("TH1,TH2,TH3,D1,D2,D3\n0,120,-120,0.5,0.5,0.5,7\n", "row 2 has 7 fields"),
         ("", "empty"),
     ],
 )

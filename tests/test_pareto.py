@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq, minimize_scalar
 
 from conftest import VP, rprs, strict_json
 from rprs.design import PathTask, PoseTask, optimize
@@ -151,20 +152,39 @@ def test_the_polygons_front_from_the_command_line():
 
 def test_nsga2_finds_a_front_derived_by_hand():
     # One pose, P = (a, 0, z) at zero tilt. Every joint sits at height z, so elevation asks l >= z / sin 75
-    # and nothing else asks more of l; the stroke asks d_max >= max_i rho_i(r) + sqrt(l^2 - z^2). So the
-    # front of (size, margin) is the curve r -> (r + l* + d*(r), s(r)) with l = l*, d_max = d*(r).
+    # and nothing else asks more of l; the stroke asks d_max >= max_i rho_i(r) + sqrt(l^2 - z^2). Inside the
+    # bounds the front of (size, margin) is the curve r -> (r + l* + d*(r), s(r)) with l = l*, d_max = d*(r).
+    # At r's upper bound the front goes on: there size can still buy margin through l and d_max (s is
+    # normalised at the design's own home pose), so each point there holds the largest s of its size over
+    # the feasible segment l + d_max = size - r_max, found here by a bounded scalar search.
     a, z = 0.05, 0.2
-    task = PoseTask(np.array([[a, 0.0, z, 0.0, 0.0, 0.0]]))
-    res = pareto(task, ("size", "margin"), seed=2, pop=32, generations=60)
+    pose = np.array([a, 0.0, z, 0.0, 0.0, 0.0])
+    res = pareto(PoseTask(pose[None, :]), ("size", "margin"), seed=2, pop=32, generations=60)
     assert len(res.front) >= 5
     l_star = z / math.sin(math.radians(75))
+    r_max = res.bounds[0, 1]
+    interior = 0
     for p in res.front:
         r, l, d_max = p.x
         geom = Geometry(r, l, d_max)
-        rho = kin.ik(task.poses[0], geom).rho
-        assert l == pytest.approx(l_star, rel=1e-3)
-        assert d_max == pytest.approx(rho.max() + math.sqrt(l * l - z * z), rel=1e-3)
-        assert p.objectives["margin"] == pytest.approx(kin.singularity_measure(task.poses[0], geom), rel=1e-9)
+        rho_max = kin.ik(pose, geom).rho.max()
+        assert p.objectives["margin"] == pytest.approx(kin.singularity_measure(pose, geom), rel=1e-9)
+        if r < r_max * (1 - 1e-6):
+            interior += 1
+            assert l == pytest.approx(l_star, rel=1e-3)
+            assert d_max == pytest.approx(rho_max + math.sqrt(l * l - z * z), rel=1e-3)
+            continue
+        rest = p.objectives["size"] - r  # l + d_max, split between them for the most margin
+        l_hi = brentq(lambda x, rest, rho: x + math.sqrt(x * x - z * z) + rho - rest, l_star, rest, (rest, rho_max))
+        best = minimize_scalar(
+            lambda x, r, rest: -kin.singularity_measure(pose, Geometry(r, x, rest - x)),
+            args=(r, rest),
+            bounds=(l_star, l_hi),
+            method="bounded",
+            options={"xatol": 1e-10},
+        )
+        assert p.objectives["margin"] == pytest.approx(-best.fun, rel=1e-4)
+    assert interior >= 4
     sizes = [p.objectives["size"] for p in res.front]
     margins = [p.objectives["margin"] for p in res.front]
     assert sizes == sorted(sizes) and margins == sorted(margins)  # bigger buys margin, along the curve

@@ -54,7 +54,7 @@ def test_a_design_file_round_trips_exactly(tmp_path):
             "'limits.s_mn'",
         ),
         (json.dumps({"format": "rprs-design/1", "geometry": {"r": 0.1, "d_max": 0.8}}), "'geometry.l' is missing"),
-        (json.dumps({"format": "rprs-design/1", "geometry": {"r": -0.1, "l": 0.5, "d_max": 0.8}}), "'geometry'"),
+        (json.dumps({"format": "rprs-design/1", "geometry": {"r": -0.1, "l": 0.5, "d_max": 0.8}}), "'geometry.r'"),
         (json.dumps({"format": "rprs-design/1", "geometry": {"r": "a", "l": 0.5, "d_max": 0.8}}), "'geometry.r'"),
         ('{"format": "rprs-design/1", "geometry": {"r": NaN, "l": 0.5, "d_max": 0.8}}', "not valid JSON"),
         (
@@ -65,7 +65,7 @@ def test_a_design_file_round_trips_exactly(tmp_path):
             json.dumps(
                 {"format": "rprs-design/1", "geometry": {"r": 0.1, "l": 0.5, "d_max": 0.8}, "inertia": {"m_a": -1}}
             ),
-            "'inertia'",
+            "'inertia.m_a'",
         ),
     ],
 )

@@ -18,6 +18,13 @@ def _version() -> str:
         return "0+unknown"
 
 
-__version__ = _version()
+def __getattr__(name: str):
+    # Read on first use: importlib.metadata takes tens of ms, and the command line installs its
+    # interrupt handlers only after ``import rprs`` (a SIGTERM before them exits 143, not 130).
+    if name == "__version__":
+        globals()[name] = version = _version()
+        return version
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["__version__"]

@@ -3,14 +3,22 @@
 An interrupted write (Ctrl-C, SIGTERM, a full disk) leaves the old file, or none, and
 no temporary file behind. The new file gets the permissions any ordinary write would
 give it (0666 less the user's umask), not the 0600 of a temporary file.
+
+Nothing is written over a path that is not a regular file or a folder (a device such as
+``/dev/null``, a FIFO, a symbolic link): it is refused before the run and again just before
+the rename. After an interrupt, nothing replaces anything (``put_in_place``).
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
+import shutil
+import stat
 import tempfile
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 
@@ -28,25 +36,167 @@ def _umask() -> int:
     return old
 
 
-@contextlib.contextmanager
-def staged(path) -> Iterator[Path]:
-    """A temporary path beside ``path``: renamed onto it when the block ends, removed if it raises.
+class RefusedTarget(ValueError):
+    """An output path that is there and is not a regular file or a folder: nothing is written over it."""
 
-    The parent folder is created if needed.
+
+_KINDS = (
+    (stat.S_ISLNK, "a symbolic link"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+
+def refuse_special(path) -> None:
+    """Raise RefusedTarget unless ``path`` is absent, a regular file or a folder (looked at with lstat).
+
+    A write replaces its target by a rename, which would put a regular file in place of a device
+    (``/dev/null``), a FIFO or a symbolic link (``/proc/self/fd/1``) instead of writing through it.
+    """
+    try:
+        mode = os.lstat(path).st_mode
+    except (FileNotFoundError, NotADirectoryError):
+        return
+    if stat.S_ISREG(mode) or stat.S_ISDIR(mode):
+        return
+    kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
+    raise RefusedTarget(f"{path} is {kind}, not a regular file or folder; refusing to replace it (give another path)")
+
+
+def put_in_place(src, path) -> Path:
+    """Rename ``src`` onto ``path``: the last step of every write of this module.
+
+    Refuses (RefusedTarget) a ``path`` that became a symbolic link, a device or a FIFO during the run,
+    looked at just before the rename, and raises KeyboardInterrupt after an interrupt (even one
+    swallowed somewhere, see ``rprs.runtime``): an interrupted run never replaces an earlier result.
+    It may still leave what it has under an incomplete name (``incomplete_name``).
+    """
+    from rprs.runtime import interrupted
+
+    if interrupted() and not is_incomplete_name(path):
+        raise KeyboardInterrupt("interrupted: the result is not complete")
+    refuse_special(path)
+    os.replace(src, path)
+    return Path(path)
+
+
+@dataclass
+class Staged:
+    """The temporary file of ``staged_result``, and where it goes: ``path``, or ``incomplete_name(path)``
+    when the block sets ``complete = False``."""
+
+    target: Path
+    tmp: Path
+    complete: bool = True
+
+    @property
+    def path(self) -> Path:
+        return self.target if self.complete else incomplete_name(self.target)
+
+
+@contextlib.contextmanager
+def staged_result(path) -> Iterator[Staged]:
+    """As ``staged``, for a result that may turn out not to be one (a run stopped by the guard).
+
+    The block writes ``s.tmp`` and, when what it wrote is not a whole result, sets ``s.complete = False``:
+    the file then goes beside ``path``, under ``incomplete_name(path)``, and ``path`` stays as it was.
+    ``s.path`` says where it went.
     """
     path = Path(path)
+    refuse_special(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = None
     try:  # an interrupt in the block, or while renaming, leaves nothing behind
         fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp" + path.suffix)
         tmp = Path(name)
         os.close(fd)
-        yield tmp
+        s = Staged(path, tmp)
+        yield s
         os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
+        put_in_place(tmp, s.path)
     except BaseException:
         if tmp is not None:
             tmp.unlink(missing_ok=True)
+        raise
+
+
+@contextlib.contextmanager
+def staged(path) -> Iterator[Path]:
+    """A temporary path beside ``path``: renamed onto it when the block ends, removed if it raises.
+
+    The parent folder is created if needed. An existing ``path`` that is not a regular file (a device,
+    a FIFO, a symbolic link) is refused (RefusedTarget), before the block and again just before the
+    rename; after an interrupt nothing is renamed (see ``put_in_place``).
+    """
+    with staged_result(path) as s:
+        yield s.tmp
+
+
+def incomplete_name(path) -> Path:
+    """Where a command that did not succeed leaves what it has: ``out.csv`` -> ``out.incomplete.csv``.
+
+    The one rule for every command: a run that fails, is interrupted or is stopped by the guard never
+    replaces an existing result; it writes what it has under this name beside it, and says so.
+    """
+    path = Path(path)
+    suffix = "".join(path.suffixes[-1:]) if path.suffix and not path.is_dir() else ""
+    return path.with_name(f"{path.name.removesuffix(suffix)}.incomplete{suffix}")
+
+
+def is_incomplete_name(path) -> bool:
+    """Whether ``path`` is named as ``incomplete_name`` names what a run that did not succeed has."""
+    return ".incomplete" in Path(path).suffixes[-2:]
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); False where the OS cannot."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    return renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0
+
+
+@contextlib.contextmanager
+def staged_dir(path) -> Iterator[Path]:
+    """A temporary folder beside ``path``, put in its place whole when the block ends, removed if it raises.
+
+    An earlier folder at ``path`` stays as it was until the new one is complete (a block that raises
+    leaves it untouched, and leaves no empty folder where there was none); then the two are swapped in
+    one step where the OS allows, and the old one is removed. The parent folder is created if needed.
+    """
+    path = Path(path)
+    refuse_special(path)  # a symbolic link would be swapped away, not written through
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{path} exists and is not a folder")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = None
+    try:
+        tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+        yield tmp
+        os.chmod(tmp, 0o777 & ~_umask())
+        from rprs.runtime import interrupted
+
+        if interrupted() and not is_incomplete_name(path):  # swallowed in the block: the folder is no result
+            raise KeyboardInterrupt("interrupted: the result is not complete")
+        refuse_special(path)
+        if not path.exists():
+            os.rename(tmp, path)
+        elif _exchange(tmp, path):
+            shutil.rmtree(tmp, ignore_errors=True)  # tmp now holds the old folder
+        else:
+            old = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".old"))
+            os.rename(path, old / "x")
+            os.rename(tmp, path)
+            shutil.rmtree(old, ignore_errors=True)
+        tmp = None
+    except BaseException:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 
@@ -79,6 +229,7 @@ def check_writable_dir(path) -> Path:
     if not text.strip():
         raise ValueError("the output folder is an empty string; give a folder name")
     p = Path(path)
+    refuse_special(p)
     if p.exists() and not p.is_dir():
         raise ValueError(f"{p} exists and is not a folder")
     probe = p
@@ -101,7 +252,23 @@ def check_writable_file(path) -> Path:
     p = Path(path)
     if not str(path).strip():
         raise ValueError("the output file name is an empty string")
+    refuse_special(p)  # a device, a FIFO or a symbolic link would be replaced by a regular file
     if p.is_dir():
         raise ValueError(f"{p} is a folder; give a file name")
+    refuse_read_only(p)
     check_writable_dir(p.parent if str(p.parent) else ".")
     return p
+
+
+def refuse_read_only(path) -> None:
+    """Raise ValueError if ``path`` is a regular file that is read-only to this user: as ``cp``, never replace it.
+
+    A rename would replace it whatever its mode. Root passes ``os.access`` for every file, so the mode
+    bits are read too: a file with no write bit at all is read-only to everyone, root included.
+    """
+    try:
+        st = os.lstat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        return
+    if stat.S_ISREG(st.st_mode) and (not st.st_mode & 0o222 or not os.access(path, os.W_OK)):
+        raise ValueError(f"{path} is read-only; make it writable (chmod u+w) to replace it, or give another path")

@@ -57,13 +57,16 @@ def dumps(obj: dict, reasons: dict | None = None, **kw) -> str:
     return json.dumps(strict(obj, reasons), allow_nan=False, **kw)
 
 
-def loads_strict(text: str):
-    """Parse JSON, rejecting NaN and Infinity (what the tests hold every command's output to)."""
+def loads_strict(text: str, **kw):
+    """Parse JSON, rejecting NaN and Infinity (what the tests hold every command's output to).
+
+    Other keywords go to ``json.loads`` (an ``object_pairs_hook`` that refuses repeated keys, say).
+    """
 
     def reject(name):
         raise ValueError(f"non-standard JSON constant {name}")
 
-    return json.loads(text, parse_constant=reject)
+    return json.loads(text, parse_constant=reject, **kw)
 
 
 __all__ = ["strict", "dumps", "loads_strict"]

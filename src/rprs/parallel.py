@@ -33,7 +33,8 @@ class SchedulerError(ValueError):
     """A scheduler address that is malformed or does not answer: a bad argument, found before any work."""
 
 
-_SCHEDULER = re.compile(r"^(local:(?P<n>[0-9]+)|tcp://(?P<host>[^:/\s]+):(?P<port>[0-9]{1,5}))$")
+# HOST is a name, an IPv4 address, or an IPv6 address in brackets (tcp://[::1]:8786, as Dask writes it).
+_SCHEDULER = re.compile(r"^(local:(?P<n>[0-9]+)|tcp://(?P<host>\[[^\]\s/]+\]|[^:/\s\[\]]+):(?P<port>[0-9]{1,5}))$")
 
 
 def parse_scheduler(text: str) -> tuple[Literal["local"], int] | tuple[Literal["tcp"], str]:
@@ -41,14 +42,24 @@ def parse_scheduler(text: str) -> tuple[Literal["local"], int] | tuple[Literal["
     m = _SCHEDULER.match(text.strip()) if isinstance(text, str) else None
     if not m:
         raise SchedulerError(
-            f"--scheduler {text!r}: give tcp://HOST:PORT (a running Dask scheduler) or local:N "
-            "(a local cluster of N worker processes)"
+            f"--scheduler {text!r}: give tcp://HOST:PORT (a running Dask scheduler; an IPv6 HOST in "
+            "brackets, tcp://[::1]:8786) or local:N (a local cluster of N worker processes)"
         )
     if m.group("n") is not None:
         n = int(m.group("n"))
         if not 1 <= n <= 256:
             raise SchedulerError(f"--scheduler local:{n}: N must be between 1 and 256 worker processes")
         return "local", n
+    host = m.group("host")
+    if host.startswith("["):
+        import ipaddress
+
+        try:
+            ipaddress.IPv6Address(host[1:-1])
+        except ValueError:
+            raise SchedulerError(
+                f"--scheduler {text}: {host} is not an IPv6 address; write one in brackets, as tcp://[::1]:8786"
+            ) from None
     port = int(m.group("port"))
     if not 0 < port < 65536:
         raise SchedulerError(f"--scheduler {text}: port {port} is outside 1-65535")

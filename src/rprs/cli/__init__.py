@@ -12,9 +12,20 @@ from __future__ import annotations
 
 import sys
 
-from rprs.runtime import install_interrupt_handlers, interrupted, is_interrupt, one_line_warnings
+from rprs.runtime import (
+    exit_on_interrupt_hook,
+    install_interrupt_handlers,
+    interrupted,
+    is_interrupt,
+    one_line_warnings,
+)
 
-from . import _common as c
+# The first thing the command does (the console script imports this module, then calls main): a
+# SIGTERM or Ctrl-C during the imports below, or anywhere before main's own handling, exits 130.
+install_interrupt_handlers()
+exit_on_interrupt_hook()
+
+from . import _common as c  # noqa: E402
 
 COMMANDS = ("ik", "fk", "reach", "model", "effort", "optimize", "simulate", "export", "export-controller")
 
@@ -38,29 +49,32 @@ def build_parser():
 
 
 def main(argv=None) -> int:
-    install_interrupt_handlers()
+    install_interrupt_handlers()  # again: a caller may have imported this module in another thread
     one_line_warnings()
     argv = sys.argv[1:] if argv is None else list(argv)
     name = f"rprs {_command(argv)}".strip()
     c.PRINTED["json"] = False
     try:
         parser = build_parser()
-        args = parser.parse_args(c.protect_negative_numbers(argv))
+        args = _parse(parser, argv)
+        if args is None:  # --help or --version with --json: the object is ready
+            return _finish(argv, c.OK)
         code = args.run(args)
         if interrupted():
             raise KeyboardInterrupt
-        return code
+        return _finish(argv, code)
     except BrokenPipeError:  # the reader went away (| head): leave quietly, as any Unix tool does
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 128 + 13
     except (KeyboardInterrupt, Exception) as e:  # noqa: BLE001 - the one place that decides the exit code
+        from rprs.files import RefusedTarget
         from rprs.parallel import SchedulerError
 
         if is_interrupt(e):
             return _failed(argv, c.INTERRUPTED, f"\n{name}: interrupted; nothing half-written was left")
-        if isinstance(e, (c.UsageError, SchedulerError)):
+        if isinstance(e, (c.UsageError, SchedulerError, RefusedTarget)):
             return _failed(argv, c.USAGE, f"{name}: error: {e}")
         text = str(e).splitlines()[0] if str(e) else ""
         message = f"{name}: internal error: {type(e).__name__}: {text}"
@@ -72,16 +86,57 @@ def main(argv=None) -> int:
         return _failed(argv, c.INTERNAL, f"{message} (run again with --debug for the traceback)")
 
 
+def _parse(parser, argv):
+    """The parsed arguments; None after --help or --version with --json, whose text then goes into one
+    JSON object ({"ok": true, "help": ...} or {"ok": true, "version": ...}) in place of plain text."""
+    c.PRINTED.update(json=False, object=None, said=None)
+    if "--json" not in argv:
+        return parser.parse_args(c.protect_negative_numbers(argv))
+    import contextlib
+    import io
+
+    text = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(text):
+            return parser.parse_args(c.protect_negative_numbers(argv))
+    except SystemExit as e:
+        if e.code not in (0, None):
+            raise
+    from rprs import __version__
+
+    said = text.getvalue()
+    c.PRINTED["object"] = (
+        {"ok": True, "version": __version__} if said.strip() == f"rprs {__version__}" else {"ok": True, "help": said}
+    )
+    return None
+
+
+def _finish(argv, code: int, error: str | None = None) -> int:
+    """With --json, print the command's JSON object, kept until now (see _common.PRINTED); return the code.
+
+    A command that does not succeed prints an object that says so: "ok": false, "exit" and "error"
+    (``error``, else the object's own, else the command's last line on stderr), whatever it held before.
+    """
+    obj, c.PRINTED["object"] = c.PRINTED["object"], None
+    if obj is None and (code == c.OK or "--json" not in argv):
+        return code
+    if code != c.OK:
+        error = error or (obj or {}).get("error") or c.PRINTED["said"] or f"exit {code}"
+        rest = {k: v for k, v in (obj or {}).items() if k not in ("ok", "exit", "error")}
+        obj = {"ok": False, "exit": code, "error": error, **rest}
+    import json
+
+    print(json.dumps(obj, allow_nan=False))
+    return code
+
+
 def _failed(argv, code: int, line: str, said: bool = False) -> int:
     """Exit code with its one line on stderr (unless ``said``: the traceback stands for it); with --json
-    also {"ok": false, "exit", "error"} on stdout, unless the command printed its own object already."""
+    also the JSON on stdout: the command's object, if it made one, with "ok": false, "exit" and this
+    "error", else {"ok": false, "exit", "error"} alone."""
     if not said:
         print(line, file=sys.stderr)
-    if "--json" in argv and not c.PRINTED["json"]:
-        import json
-
-        print(json.dumps({"ok": False, "exit": code, "error": line.strip()}))
-    return code
+    return _finish(argv, code, line.strip())
 
 
 def _command(argv) -> str:

@@ -208,11 +208,45 @@ def limits(args):
     return ReachLimits() if f is None else f.limits
 
 
+def limits_line(lim) -> str | None:
+    """One line naming the reach limits that are not SPEC's defaults, each beside its default; None if all are."""
+    from rprs.dynamics.params import ReachLimits
+
+    changed = lim.changed()
+    if not changed:
+        return None
+    default = ReachLimits()
+
+    def shown(name, v):
+        if name.startswith("phi"):
+            return f"{math.degrees(v):.6g} deg"
+        return f"{v:.6g} m" if name in ("rho_min", "stroke_reserve") else f"{v:.6g}"
+
+    parts = [f"{k} = {shown(k, v)} (default {shown(k, getattr(default, k))})" for k, v in changed.items()]
+    return "reach limits, not the defaults: " + ", ".join(parts)
+
+
 def inertia(args):
+    """The inertias of --design (Table 2 for a named design); with --estimate-scale, its belief is checked too."""
     from rprs.dynamics.params import TABLE2
 
     f = design_file(args)
-    return TABLE2 if f is None or f.inertia is None else f.inertia
+    ine = TABLE2 if f is None or f.inertia is None else f.inertia
+    k = getattr(args, "estimate_scale", None)
+    if k is not None:
+        try:
+            ine.scaled(k)
+        except ValueError as e:  # a body near its bound, scaled past it
+            raise UsageError(f"--estimate-scale {k:g}: {e}") from None
+    return ine
+
+
+def payload_kg(args) -> float:
+    """The payload at P, kg: --payload where given, else the design file's inertia.payload (0 for a named design)."""
+    return inertia(args).payload if args.payload is None else args.payload
+
+
+PAYLOAD_HELP = "point mass at P, kg (default: the design file's inertia.payload, else 0; this flag overrides it)"
 
 
 # ----------------------------------------------------------------------------- tasks
@@ -273,7 +307,8 @@ def add_task(p, what: str) -> None:
     w.add_argument(
         "--poses",
         metavar="FILE",
-        help="a CSV of full poses, X Y Z in m and ALPHA BETA GAMMA in deg, one row per pose (header optional)",
+        help="a CSV of full poses, X Y Z in m and ALPHA BETA GAMMA in deg, one row per pose, the columns "
+        "named in a header row (any order)",
     )
     p.add_argument("--omega", type=positive, help="circle frequency, rad/s as in eq. 33 (default 0.1)")
     p.add_argument(
@@ -324,15 +359,18 @@ def task(args, orientations=None):
 
 
 # Whether this command has printed its JSON object (so that a late failure adds no second one).
-PRINTED = {"json": False}
+# With --json, "object" is the command's JSON object (strict), kept until the command ends: main prints it
+# then, so that a failure after the command built it (a full disk at the last write, an interrupt) still
+# comes out as one, with "ok": false and the error. "said" is the last line the command wrote on stderr.
+PRINTED: dict = {"json": False, "object": None, "said": None}
 
 
 def emit(args, payload: dict, text: str, reasons: dict | None = None) -> None:
-    """Print the payload as strict JSON with --json, else the text."""
+    """The payload as strict JSON with --json (printed by main when the command ends), else print the text."""
     if getattr(args, "json", False):
-        from rprs.jsonout import dumps
+        from rprs.jsonout import strict
 
-        print(dumps(payload, reasons))
+        PRINTED["object"] = strict(payload, reasons)
         PRINTED["json"] = True
     else:
         print(text)
@@ -340,7 +378,41 @@ def emit(args, payload: dict, text: str, reasons: dict | None = None) -> None:
 
 def say(args, message: str) -> None:
     """One line on stderr, prefixed by the command."""
-    print(f"rprs {args.command}: {message}", file=sys.stderr)
+    line = f"rprs {args.command}: {message}"
+    print(line, file=sys.stderr)
+    PRINTED["said"] = line
+
+
+def write_out(args, save, succeeded: bool, payload: dict, lines: list, key: str) -> int | None:
+    """Write --out by ``save(path)`` under the one rule of every command, and say where it went.
+
+    A result that succeeded goes to --out ("wrote ..." in ``lines``, the path as ``payload[key]``). One
+    that did not (a design that is not certified) never replaces what is at --out: it goes beside it,
+    under ``rprs.files.incomplete_name``, as ``payload["incomplete_" + key]``, and stderr says so.
+    When the write fails (a full disk), the payload comes out with "ok": false and the error, and the
+    exit code (3) is returned; else None.
+    """
+    from rprs.files import incomplete_name
+
+    target = args.out if succeeded else incomplete_name(args.out)
+    try:
+        save(target)
+    except OSError as e:
+        error = f"could not write {target}: {e.strerror or e}"
+        emit(args, {"ok": False, "error": error, **payload}, "\n".join(lines))
+        say(args, error)
+        return INTERNAL
+    if succeeded:
+        payload[key] = str(target)
+        lines.append(f"wrote {target}")
+    else:
+        payload[key] = None
+        payload[f"{key}_null_reason"] = (
+            f"the run did not succeed, so it replaced no earlier result; see incomplete_{key}"
+        )
+        payload[f"incomplete_{key}"] = str(target)
+        say(args, f"{args.out} was not replaced: what the run has is in {target}")
+    return None
 
 
 def fmt_deg(x) -> str:

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from . import _common as c
+
+if TYPE_CHECKING:
+    from pathlib import Path
 
 
 def add(sub) -> None:
@@ -22,7 +27,8 @@ def add(sub) -> None:
         "--out",
         required=True,
         metavar="DIR",
-        help="folder to write into (checked before anything is generated; created if needed)",
+        help="folder to write into: new, empty or an earlier export, which is replaced whole when the new one "
+        "is complete (checked before anything is generated)",
     )
     p.add_argument(
         "--estimate-scale",
@@ -52,7 +58,12 @@ def add(sub) -> None:
         default="polygon",
         help="the path of the recorded reference run (default polygon)",
     )
-    p.add_argument("--steps", type=c.count, default=2000, help="steps of the recorded reference run (default 2000)")
+    p.add_argument(
+        "--steps",
+        type=c.count,
+        default=2000,
+        help="steps of the recorded reference run, at most 120000 (default 2000)",
+    )
     c.add_design(p)
     p.set_defaults(run=run)
 
@@ -82,18 +93,48 @@ def gains(args):
     return c.usage(Gains, **dict(zip(names, args.gains)))
 
 
+def _first_missing(path: Path) -> Path | None:
+    """The outermost folder of ``path`` that does not exist yet (the one a check would create), or None."""
+    first = None
+    while not path.exists() and path != path.parent:
+        first, path = path, path.parent
+    return first
+
+
+def _remove_created(out: Path, first: Path | None) -> None:
+    """Remove the empty folders from ``out`` up to ``first``: those the check of --out created for an
+    export that then failed (a failed first export leaves no folder)."""
+    if first is None:
+        return
+    p = out
+    while True:
+        try:
+            p.rmdir()
+        except OSError:  # not empty, or not ours to remove: leave it
+            return
+        if p == first or p == p.parent:
+            return
+        p = p.parent
+
+
 def run(args) -> int:
-    from rprs.control.export import RecordError, export_controller
+    from pathlib import Path
+
+    from rprs.control.export import RecordError, check_export_dir, check_steps, export_controller
     from rprs.dynamics import kinematics as kin
 
     g = gains(args)
     if not 1e-6 <= args.ts <= 0.1:
         raise c.UsageError(f"--ts {args.ts:g} s: the control period must be within [1e-6, 0.1] s")
+    c.usage(check_steps, args.steps)
     geom = c.geometry(args)
-    c.check_out_dir(args.out)  # before anything is generated
+    out = Path(args.out)
+    first = _first_missing(out)
     changed = [f"{k} = {v:g} m" for k, v in (("r", args.r), ("l", args.l), ("d_max", args.d_max)) if v is not None]
     design = str(args.design) + (f" with {', '.join(changed)}" if changed else "")
     try:
+        c.check_out_dir(args.out)  # before anything is generated
+        c.usage(check_export_dir, args.out)
         done = export_controller(
             args.out,
             args.controller,
@@ -107,6 +148,7 @@ def run(args) -> int:
             steps=args.steps,
         )
     except kin.ReachError as e:
+        _remove_created(out, first)
         return c.fail(
             args,
             {"violations": [v.as_dict() for v in e.violations]},
@@ -114,7 +156,11 @@ def run(args) -> int:
             reasons={"violations": "the IK is undefined there"},
         )
     except RecordError as e:
+        _remove_created(out, first)
         return c.fail(args, {}, f"cannot record the reference run: {e}; try --path circle or fewer --steps")
+    except BaseException:
+        _remove_created(out, first)
+        raise
     m = done.manifest
     f = m["flops"]
     payload = {

@@ -23,7 +23,7 @@ def add(sub) -> None:
         metavar=("VX", "VY", "VZ", "WA", "WB", "WC"),
         help="m/s and deg/s (default zero)",
     )
-    p.add_argument("--payload", type=c.payload, default=0.0, help="point mass at P, kg (default 0)")
+    p.add_argument("--payload", type=c.payload, help=c.PAYLOAD_HELP)
     p.add_argument(
         "--formulation",
         choices=["leg-space", "newton-euler", "lagrange"],
@@ -42,7 +42,7 @@ def add(sub) -> None:
         "effort",
         help="peak and RMS actuator efforts along a path or a pose trajectory",
         description="rho(t) = J^-T (M mu_ddot + C mu_dot + g) of the nominal plant (Table 2's "
-        "inertias, no payload, no friction unless asked) at the control period, "
+        "inertias, or the design file's, with its payload; no friction unless asked) at the control period, "
         "from the path's analytic derivatives. Prints peak_rho and rms_rho per joint "
         "(rotary N m x 3, then prismatic N x 3, in q's order) and the time of each "
         "peak. Exits 1, naming the first time and limit, where the design cannot "
@@ -58,7 +58,7 @@ def add(sub) -> None:
     )
     p.add_argument("--omega", type=c.positive, help="circle frequency, rad/s (default 0.1)")
     p.add_argument("--orientation-scale", type=c.non_negative, help="circle orientation amplitudes x this")
-    p.add_argument("--payload", type=c.payload, default=0.0, help="point mass at P, kg (default 0)")
+    p.add_argument("--payload", type=c.payload, help=c.PAYLOAD_HELP)
     p.add_argument("--friction", action="store_true", help="add SPEC's joint friction (off by default)")
     c.add_design(p)
     p.set_defaults(run=effort)
@@ -83,7 +83,7 @@ def model(args) -> int:
             reasons={"violations": "the IK is undefined there"},
         )
     m = build(geom, args.formulation, compiled=args.compiled)
-    p = m.p(c.inertia(args).with_payload(args.payload))
+    p = m.p(c.inertia(args).with_payload(c.payload_kg(args)))
     out = {
         "q": np.asarray(m.ik(mu)).ravel(),
         "J": np.asarray(m.jacobian(mu)),
@@ -100,7 +100,7 @@ def model(args) -> int:
 
 
 def _first_unreachable(samples, geom, limits):
-    """(time, message) of the first sample that breaks a reach limit, or None."""
+    """(index, message) of the first sample that breaks a reach limit, or None."""
     import numpy as np
 
     from rprs.dynamics import kinematics as kin
@@ -111,35 +111,53 @@ def _first_unreachable(samples, geom, limits):
         return None
     k = int(np.argmax(bad))
     report = kin.check_pose(samples.mu[k], geom, limits)
-    return float(samples.t[k]), "; ".join(str(v) for v in report.violations)
+    return k, "; ".join(str(v) for v in report.violations)
 
 
 def effort(args) -> int:
-    from rprs.dynamics.effort import TaskSamples, efforts
+    import numpy as np
+
+    from rprs.dynamics.effort import TS, Efforts, TaskSamples, check_pose_table, efforts, pose_chunks
     from rprs.dynamics.params import Friction
 
     geom, lim = c.geometry(args), c.limits(args)
     if args.path is not None:
         c.circle_options(args)
-        samples = TaskSamples.from_path(c.make_path(args.path, args))
-        what = f"the {args.path}"
+        pieces = iter([TaskSamples.from_path(c.make_path(args.path, args))])
+        what, timed = f"the {args.path}", True
     else:
         if args.omega is not None or args.orientation_scale is not None:
             raise c.UsageError("--omega and --orientation-scale shape the circle; they have no effect with --poses")
-        samples = c.usage(TaskSamples.from_poses, c.read_poses(args.poses))
-        what = args.poses
-    bad = _first_unreachable(samples, geom, lim)
-    if bad is not None:
-        t, why = bad
-        return c.fail(
-            args,
-            {"feasible": False, "first_unreachable_time": t, "reason": why},
-            f"the design cannot reach {what} at t = {t:.3f} s: {why}",
-        )
-    res = efforts(samples, geom, c.inertia(args), args.payload, Friction() if args.friction else None)
+        try:
+            table = check_pose_table(c.read_poses(args.poses))
+        except ValueError as e:
+            raise c.UsageError(f"--poses {args.poses}: {e}") from None
+        # A piece at a time, so that memory stays bounded however long the file's times run.
+        pieces, what, timed = pose_chunks(table), args.poses, table.shape[1] == 7
+    kg = c.payload_kg(args)
+    parts: list[Efforts] = []
+    counts: list[int] = []
+    for piece in pieces:  # every sample of the task is checked for reach, then its efforts taken
+        bad = _first_unreachable(piece, geom, lim)
+        if bad is not None:
+            k, why = bad
+            mu = piece.mu[k]
+            xyz, abc = (", ".join(f"{v:g}" for v in part) for part in (mu[:3], mu[3:] / c.DEG))
+            pose = f"P = ({xyz}) m, angles ({abc}) deg"
+            out = {"feasible": False, "first_unreachable_pose": mu.tolist(), "reason": why}
+            if timed:
+                out["first_unreachable_time"] = float(piece.t[k])
+                where = f"at t = {piece.t[k]:.6g} s ({pose})"
+            else:
+                out["first_unreachable_pose_number"] = sum(counts) + k + 1  # the file's poses counted from 1
+                where = f"at its pose {sum(counts) + k + 1} ({pose})"
+            return c.fail(args, out, f"the design cannot reach {what} {where}: {why}")
+        parts.append(efforts(piece, geom, c.inertia(args), kg, Friction() if args.friction else None))
+        counts.append(len(piece))
+    res = Efforts.merge(parts, counts)
+    n = sum(counts)
     peak, when, rms = res.peak[0], res.peak_time[0], res.rms[0]
     names = ("th1", "th2", "th3", "d1", "d2", "d3")
-    timed = len(samples) > 1 and samples.t[-1] > samples.t[0]
     payload = {
         "peak_rho": peak.tolist(),
         "peak_time": when.tolist() if timed else None,
@@ -148,20 +166,28 @@ def effort(args) -> int:
         "peak_force_N": float(res.peak_force[0]),
         "joints": list(names),
         "units": ["N m"] * 3 + ["N"] * 3,
-        "samples": len(samples),
-        "sample_period_s": float(samples.t[1] - samples.t[0]) if timed else None,
+        "samples": n,
+        "sample_period_s": TS if timed else None,
         "feasible": True,
+        "payload_kg": kg,
     }
     if not timed:
         payload["peak_time_null_reason"] = payload["sample_period_s_null_reason"] = (
-            "the task has no time: its poses are held still, one after another (give a T column for a timed task)"
+            "the task has no time: the file has no T column, so its poses are held still, one after another"
         )
     lines = [
-        f"efforts along {what}, {len(samples)} samples (rotary N m, prismatic N):",
+        f"efforts along {what}, {n} samples"
+        + (f" (every {TS * 1e3:g} ms and at each pose's time)" if timed and args.path is None else "")
+        + f", payload {kg:g} kg (rotary N m, prismatic N):",
         "  joint     peak |rho|     at t (s)     rms rho",
     ]
     at = [f"{w:12.3f}" if timed else f"{'-':>12s}" for w in when]
     lines += [f"  {n:5s} {p:14.6g} {w} {r:12.6g}" for n, p, w, r in zip(names, peak, at, rms)]
     lines.append(f"peak torque {res.peak_torque[0]:.6g} N m, peak force {res.peak_force[0]:.6g} N")
-    c.emit(args, payload, "\n".join(lines), reasons={"peak_rho": "J is singular at the peak"})
+    # Every sample passed the reach check (s >= s_min > 0), so J is regular: a non-finite effort is an overflow.
+    overflow = "the efforts overflow a double (J is regular: every sample keeps s >= s_min)"
+    if not (np.isfinite(peak).all() and np.isfinite(rms).all()):
+        lines.append(f"note: {overflow}")
+    reasons = dict.fromkeys(("peak_rho", "rms_rho", "peak_torque_Nm", "peak_force_N"), overflow)
+    c.emit(args, payload, "\n".join(lines), reasons=reasons)
     return c.OK

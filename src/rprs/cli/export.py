@@ -21,12 +21,13 @@ def add(sub) -> None:
 
 
 def run(args) -> int:
-    from rprs.control.mujoco_plant import export_mjcf
+    from rprs.control.mujoco_plant import compile_mjcf, export_mjcf
     from rprs.files import write_text
 
     geom = c.geometry(args)
     c.check_out_file(args.out)
     text = export_mjcf(geom, c.inertia(args))
+    c.usage(compile_mjcf, text)  # a file MuJoCo cannot open is not written (the design's inertias are at fault)
     write_text(args.out, text)
     c.emit(args, {"out": str(args.out), "format": args.format, "bytes": len(text.encode())}, f"wrote {args.out}")
     return c.OK

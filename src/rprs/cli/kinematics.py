@@ -44,8 +44,8 @@ def add(sub) -> None:
     j.add_argument(
         "--joints-file",
         metavar="FILE.csv",
-        help="a joint log: six columns TH1 TH2 TH3 D1 D2 D3 (deg, m), one row per sample, header "
-        "optional; followed sample by sample",
+        help="a joint log: six columns TH1 TH2 TH3 D1 D2 D3 (deg, m) named in a header row (any order), "
+        "one row per sample; followed sample by sample",
     )
     p.add_argument(
         "--start",
@@ -66,7 +66,8 @@ def add(sub) -> None:
         "--out",
         metavar="POSES.csv",
         help="with --joints-file: write the poses here, X Y Z (m) ALPHA BETA GAMMA (deg), one row per "
-        "sample, empty where FK failed",
+        "sample; a log with a failed sample leaves POSES.csv as it was and writes POSES.incomplete.csv, "
+        "empty where FK failed",
     )
     c.add_design(p)
     p.set_defaults(run=fk)
@@ -209,16 +210,18 @@ def _fk_track(args, geom) -> int:
         "modes": [{"sample": k, "mode": m.as_dict()} for k, m in track.modes],
         "full_searches": track.full_searches,
     }
+    written = None
     if args.out is not None:
-        from rprs.files import write_text
+        from rprs.files import incomplete_name, write_text
 
-        # A failed sample has no pose: its fields are empty.
+        # A failed sample has no pose: its fields are empty. A run with one never replaces a result.
+        written = incomplete_name(args.out) if track.failed else args.out
         rows = ["X,Y,Z,ALPHA,BETA,GAMMA"] + [
             ",".join(repr(float(v)) for v in np.r_[p[:3], np.degrees(p[3:])]) if np.isfinite(p).all() else ",,,,,"
             for p in track.poses
         ]
-        write_text(args.out, "\n".join(rows) + "\n")
-        payload["csv"] = str(args.out)
+        write_text(written, "\n".join(rows) + "\n")
+        payload["csv"] = str(written)
     text = [
         f"{len(Q)} samples: {len(Q) - len(track.failed)} solved, {len(track.failed)} failed, "
         f"{len(track.mode_changes)} assembly-mode changes"
@@ -232,14 +235,32 @@ def _fk_track(args, geom) -> int:
         text.append(
             f"failed at samples {', '.join(map(str, track.failed[:20]))}" + (" ..." if len(track.failed) > 20 else "")
         )
-    if args.out is not None:
-        text.append(f"wrote {args.out}")
+    if written is not None:
+        text.append(f"wrote {written}")
     why = (
         "no pose at the failed samples: joints outside the strokes, legs that cannot close the platform, or "
         "no pose in the asked mode where the log starts or resumes"
     )
     c.emit(args, payload, "\n".join(text), reasons={"poses": why, "s": why})
-    return c.CANNOT if track.failed else c.OK
+    if not track.failed:
+        return c.OK
+    shown = ", ".join(map(str, track.failed[:20])) + (" ..." if len(track.failed) > 20 else "")
+    if written is not None:
+        import os
+
+        kept = f"; {args.out} {'was left as it was' if os.path.lexists(args.out) else 'was not written'}"
+        kept += f", the poses found are in {written}"
+    else:
+        kept = ""
+    causes = "joints outside the strokes or legs that cannot close the platform" + (
+        ", or no working-mode pose where the log starts or resumes (--mode any admits every mode)"
+        if args.mode == "working"
+        else ""
+    )
+    c.say(
+        args, f"no pose at {len(track.failed)} of {len(Q)} samples, {shown} (0 is the first data row): {causes}{kept}"
+    )
+    return c.CANNOT
 
 
 def report_lines(report, units=None) -> list[str]:
@@ -278,10 +299,13 @@ def reach(args) -> int:
     task = c.task(args, orient)
     report = task.certify(geom, lim)
     payload = report.as_dict() | {"task": task.describe() if not args.poses else {"kind": "poses", "file": args.poses}}
+    # The limits judged by, in SI, and which of them are not SPEC's (a design file may set them).
+    payload |= {"limits": lim.as_dict(), "limits_not_default": list(lim.changed())}
+    line = c.limits_line(lim)
     c.emit(
         args,
         payload,
-        "\n".join(report_lines(report)),
+        "\n".join(report_lines(report) + ([line] if line else [])),
         reasons={"worst": "the IK is undefined there (the link cannot reach or a joint is on the axis)"},
     )
     return c.OK if report.feasible else c.CANNOT

@@ -2,9 +2,24 @@
 
 from __future__ import annotations
 
+import argparse
+
 from . import _common as c
 
 PATH_RESERVE = 0.01  # m: about the worst tracking error of CTC on SPEC's paths, on a certified design
+MAX_TILT, MAX_YAW = 90.0, 180.0  # deg: the range in which --tilt and --yaw mean something
+
+
+def _angle(limit: float, why: str):
+    """An argument type: an angle in deg within [0, limit]."""
+
+    def read(text: str) -> float:
+        v = c.non_negative(text)
+        if v > limit:
+            raise argparse.ArgumentTypeError(f"{text.strip()!r} deg is beyond {limit:g} deg: {why}")
+        return v
+
+    return read
 
 
 def add(sub) -> None:
@@ -22,7 +37,11 @@ def add(sub) -> None:
     c.add_task(p, "size for every pose")
     o = p.add_mutually_exclusive_group()
     o.add_argument("--orientations", metavar="FILE", help="rows of ALPHA BETA GAMMA (deg) held over the box")
-    o.add_argument("--tilt", type=c.non_negative, help="also hold tilts of this many deg about 8 horizontal axes")
+    o.add_argument(
+        "--tilt",
+        type=_angle(MAX_TILT, "a tilt past the horizontal turns the platform over"),
+        help=f"also hold tilts of this many deg about 8 horizontal axes, at most {MAX_TILT:g}",
+    )
     o.add_argument(
         "--orientation",
         nargs=3,
@@ -30,7 +49,11 @@ def add(sub) -> None:
         metavar=("A", "B", "C"),
         help="hold this one orientation over the box, deg",
     )
-    p.add_argument("--yaw", type=c.non_negative, help="also hold yaws of +- this many deg (with --tilt or alone)")
+    p.add_argument(
+        "--yaw",
+        type=_angle(MAX_YAW, "yaws of +- 180 deg already cover every heading"),
+        help=f"also hold yaws of +- this many deg (with --tilt or alone), at most {MAX_YAW:g}",
+    )
     p.add_argument("--seed", type=c.seed, default=1, help="seed of every random draw, in [0, 2^32 - 1] (default 1)")
     p.add_argument("--pop", type=int, default=50, help="population (default 50)")
     p.add_argument(
@@ -65,7 +88,7 @@ def add(sub) -> None:
         "folder for front.csv, front.png and a design file a point",
     )
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
-    e = p.add_argument_group("dynamics in the design loop (with --path or --poses)")
+    e = p.add_argument_group("dynamics in the design loop (with --path; --objectives with margin also --poses)")
     e.add_argument(
         "--objectives",
         metavar="LIST",
@@ -91,7 +114,10 @@ def _orientation_set(args):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 rows = np.loadtxt(
-                    args.orientations, delimiter="," if str(args.orientations).endswith(".csv") else None, ndmin=2
+                    args.orientations,
+                    delimiter="," if str(args.orientations).endswith(".csv") else None,
+                    ndmin=2,
+                    encoding="utf-8-sig",  # a byte-order mark, as some editors write, is not a number
                 )
         except (OSError, ValueError) as e:
             raise c.UsageError(
@@ -140,6 +166,13 @@ def _check(args):
         raise c.UsageError(
             "--objectives, --max-torque, --max-force, --payload and --friction need a task in time: --path or --poses"
         )
+    torque_or_force = {"torque", "force"} & {n.strip() for n in (args.objectives or "").split(",")}
+    if args.poses and (args.max_torque or args.max_force or torque_or_force):
+        raise c.UsageError(
+            "--max-torque, --max-force and the torque and force objectives need a path (--path): a pose file "
+            "is sized at its poses, with no motion between them (rprs effort --poses FILE gives a design's "
+            "efforts along timed poses)"
+        )
     if (args.payload or args.friction) and not (args.objectives or args.max_torque or args.max_force):
         raise c.UsageError(
             "--payload and --friction shape the efforts; use them with --objectives, --max-torque or --max-force"
@@ -187,7 +220,7 @@ def _progress(args):
 
 
 def _single(args, task, bounds) -> int:
-    from rprs.design.sizing import max_orientation_scale, optimize
+    from rprs.design.sizing import MAY_FIND, max_orientation_scale, optimize
 
     from .kinematics import report_lines
 
@@ -210,18 +243,29 @@ def _single(args, task, bounds) -> int:
             if not args.quiet:
                 c.say(
                     args,
-                    "no design follows this circle; bisecting its orientation scale for the largest "
-                    "one that admits a certified design ...",
+                    "the search found no design that follows this circle; bisecting its orientation scale "
+                    "for the largest one at which it finds a certified design ...",
                 )
             make = _circle_at(task)
             scale, _ = max_orientation_scale(make, executor=ex, hi=task.path.orientation_scale, **opts)
             res.max_orientation_scale = scale
+            # What the bisection found replaces the guess about the budget.
+            if scale is None:
+                found = "; bisecting the orientation scale, the search finds no design at any scale, 0 included"
+            elif scale >= task.path.orientation_scale:  # the bisection's own search at this scale found one
+                found = f"; a second search at this scale certified a design, so one exists: {MAY_FIND.lower()}"
+            else:
+                found = (
+                    f"; bisecting the orientation scale, the search certifies designs up to {scale:.3f} "
+                    "and none at the larger scales it tried"
+                )
+            res.message = res.message.replace(f". {MAY_FIND}", "") + found
     payload = res.as_dict()
     payload["task"] = _describe(args, task)
     if not res.feasible and _is_circle(task):
         payload["max_orientation_scale"] = scale
         if scale is None:
-            payload["max_orientation_scale_null_reason"] = "not even orientation scale 0 admits a design"
+            payload["max_orientation_scale_null_reason"] = "the search found no design even at orientation scale 0"
     lines = [
         f"r = {res.x[0]:.5f} m, l = {res.x[1]:.5f} m, d_max = {res.x[2]:.5f} m",
         f"objective r + l + d_max = {res.objective:.5f} m",
@@ -233,19 +277,14 @@ def _single(args, task, bounds) -> int:
     if "max_orientation_scale" in payload:
         k = payload["max_orientation_scale"]
         lines.append(
-            "no orientation scale admits a design"
+            "the search found no design at any orientation scale, 0 included"
             if k is None
-            else f"largest orientation scale that admits a certified design: {k:.3f}"
+            else f"largest orientation scale at which the search found a certified design: {k:.3f} "
+            f"(--orientation-scale {k:.3f})"
         )
-    if res.certified and args.out is not None:
-        try:
-            res.save(args.out)
-        except OSError as e:
-            c.emit(args, payload, "\n".join(lines))
-            c.say(args, f"could not write {args.out}: {e.strerror or e}")
-            return c.INTERNAL
-        payload["design_file"] = str(args.out)
-        lines.append(f"wrote {args.out}")
+    if args.out is not None and res.geometry is not None:  # an uncertified design goes beside --out
+        if (failed := c.write_out(args, res.save, res.certified, payload, lines, "design_file")) is not None:
+            return failed
     c.emit(args, payload, "\n".join(lines))
     if not res.certified:
         c.say(args, res.message if not res.feasible else f"{res.message}: the design is not certified")

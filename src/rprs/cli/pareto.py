@@ -21,7 +21,10 @@ def run(args, task, bounds) -> int:
         return _bounded(args, task, bounds, terms)
     names = c.usage(parse_objectives, args.objectives)
     if args.out is not None:
+        from rprs.design.pareto import check_front_folder
+
         c.check_out_dir(args.out)
+        c.usage(check_front_folder, args.out)  # replaced whole at the end: refuse a folder of other files now
     return _front(args, task, bounds, names, friction)
 
 
@@ -65,10 +68,9 @@ def _bounded(args, task, bounds, terms) -> int:
         )
     if res.report is not None:
         lines += report_lines(res.report)
-    if res.certified and args.out is not None:
-        res.save(args.out)
-        payload["design_file"] = str(args.out)
-        lines.append(f"wrote {args.out}")
+    if args.out is not None and res.geometry is not None:  # an uncertified design goes beside --out
+        if (failed := c.write_out(args, res.save, res.certified, payload, lines, "design_file")) is not None:
+            return failed
     c.emit(args, payload, "\n".join(lines))
     if not res.certified:
         c.say(args, res.message)

@@ -21,7 +21,7 @@ def add(sub) -> None:
     p.add_argument(
         "--estimate-scale", type=c.estimate_scale, default=0.9, help="controller's masses and inertias x this (0, 10]"
     )
-    p.add_argument("--payload", type=c.payload, default=0.0, help="kg at P, carried by the true plant only")
+    p.add_argument("--payload", type=c.payload, help=c.PAYLOAD_HELP + "; carried by the true plant only")
     p.add_argument(
         "--no-noise",
         action="store_true",
@@ -43,7 +43,8 @@ def add(sub) -> None:
     p.add_argument(
         "--controller-lib",
         metavar="DIR",
-        help="run the law exported by 'rprs export-controller' (built from DIR) in place of the built-in one",
+        help="run the law exported by 'rprs export-controller' (built from DIR, which must be yours and "
+        "writable by you only) in place of the built-in one, in a child process: a law that crashes exits 3",
     )
     c.add_design(p)
     p.set_defaults(run=run)
@@ -54,6 +55,7 @@ def run(args) -> int:
 
     from rprs.control.disturbances import Disturbances
     from rprs.control.harness import BYTES_PER_STEP, memory_budget, simulate
+    from rprs.control.mujoco_plant import ModelError
     from rprs.dynamics import kinematics as kin
 
     geom = c.geometry(args)
@@ -80,19 +82,22 @@ def run(args) -> int:
             "stream it to disk"
         )
     lib = None
+    run_sim, crashed = simulate, ()
     if args.controller_lib is not None:
-        from rprs.control.export import load_law
+        from rprs.control.export import LawCrashed, load_law, simulate_isolated
 
         if args.plant != "casadi":
             raise c.UsageError("--controller-lib runs on the task-space plant only (--plant casadi)")
         # The estimate is baked into the library: refuse one that differs from --estimate-scale.
         p_hat = c.inertia(args).scaled(args.estimate_scale).vector()
         lib = c.usage(load_law, args.controller_lib, args.controller, geom, p_hat=p_hat)
+        # Its C runs in a child process: a law that crashes ends in one line and exit 3, not in a signal.
+        run_sim, crashed = simulate_isolated, (LawCrashed,)
     dist = Disturbances.off() if args.no_noise else Disturbances()
     kwargs = dict(
         duration=args.duration,
         estimate_scale=args.estimate_scale,
-        payload=args.payload,
+        payload=c.payload_kg(args),
         disturbances=dist,
         seed=args.seed,
         plant=args.plant,
@@ -103,7 +108,9 @@ def run(args) -> int:
     if lib is not None:
         kwargs["law"] = lib
     try:
-        res = simulate(path, args.controller, geom, **kwargs)
+        res = run_sim(path, args.controller, geom, **kwargs)
+    except ModelError as e:  # bodies that MuJoCo refuses: the design file is at fault
+        raise c.UsageError(str(e)) from None
     except kin.ReachError as e:
         return c.fail(
             args,
@@ -111,6 +118,11 @@ def run(args) -> int:
             str(e),
             reasons={"violations": "the IK is undefined there"},
         )
+    except crashed as e:
+        if getattr(args, "json", False):
+            c.emit(args, {"ok": False, "exit": c.INTERNAL, "completed": False, "error": str(e)}, "")
+        c.say(args, str(e))
+        return c.INTERNAL
     summary = res.summary()
     status = c.OK if res.completed else c.CANNOT
     lib_note = None
@@ -136,8 +148,8 @@ def run(args) -> int:
             summary["controller_lib"]["note"] = lib_note
     if out is not None and not stream:
         try:
-            res.to_csv(out)
-            summary["csv"] = str(out)
+            res.csv = str(res.to_csv(out))  # beside out, under its incomplete name, if the run stopped
+            summary.update(res.csv_fields())
         except OSError as e:
             summary["csv_error"] = f"could not write {out}: {e.strerror or e}"
             status = c.INTERNAL
@@ -158,9 +170,11 @@ def run(args) -> int:
         lines.append(f"control law: the exported C of {args.controller_lib} ({counts} steps)")
     if lib_note:
         lines.append(f"note: {lib_note}")
-    if "csv" in summary:
+    if summary.get("csv"):
         lines.append(f"wrote {summary['csv']}")
     c.emit(args, summary, "\n".join(lines), reasons={"peak_rho": "J is singular where the effort peaks"})
+    if "incomplete_csv" in summary:
+        c.say(args, f"the run did not complete, so {out} was not replaced; its rows are in {summary['incomplete_csv']}")
     if not res.completed:
         c.say(args, str(res.stop))
     if "csv_error" in summary:
