@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
-import errno
 import hashlib
 import math
 import os
@@ -52,11 +51,13 @@ import threading
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from rprs.dynamics.equations import DEFAULT_FORMULATION, library
 from rprs.dynamics.params import DESIGNS, INERTIA_FIELDS, TABLE2, Geometry, Inertia
+from rprs.files import Untrusted, open_trusted_dir, read_trusted
 
 from .laws import CONTROLLERS, N_STATE, TS, Gains, control_law
 
@@ -804,39 +805,33 @@ def _private_mode(path: Path) -> None:
 # ----------------------------------------------------------------------------- load
 
 
-def _trusted(fd: int, path: Path, is_dir: bool = False) -> None:
-    """Refuse (ValueError naming ``path``) what the open descriptor ``fd`` shows unless it is a regular file
-    (or a folder) of this user's or root's that neither its group nor others can write: its C is built and run."""
-    st = os.fstat(fd)
-    if not (stat.S_ISDIR if is_dir else stat.S_ISREG)(st.st_mode):
-        raise ValueError(f"{path} is not a {'folder' if is_dir else 'regular file'}: export the law again")
-    if st.st_uid not in (os.geteuid(), 0):
-        raise ValueError(
-            f"{path} belongs to another user (uid {st.st_uid}): only your own exported laws (or root's) are built "
-            "and run; export it yourself"
+def _untrusted(e: Untrusted, path: Path) -> ValueError:
+    """The refusal of an exported law another user could have changed, with what to do about it."""
+    if e.reason == str(e):  # a folder above it
+        return ValueError(f"{e}: another user could swap {path} before it is built; export into a folder of your own")
+    if "another user" in e.reason:
+        return ValueError(
+            f"{path} {e.reason}: only your own exported laws (or root's) are built and run; export it yourself"
         )
-    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
-        who = "others" if st.st_mode & stat.S_IWOTH else "its group"
-        raise ValueError(
-            f"{path} is writable by {who} (mode {stat.S_IMODE(st.st_mode):o}): its C could be changed before it "
-            f"is built; 'chmod go-w {path}' if it is yours"
+    if "writable by" in e.reason:
+        return ValueError(
+            f"{path} {e.reason}: its C could be changed before it is built; 'chmod go-w {path}' if it is yours"
         )
+    return ValueError(f"{path} {e.reason}: export the law again")
 
 
 def _read_trusted(dir_fd: int, folder: Path, name: str) -> bytes | None:
     """The bytes of ``name`` in the open folder, read through the descriptor that was checked; None if absent."""
-    flags = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0)  # a FIFO must not block
     try:
-        fd = os.open(name, flags, dir_fd=dir_fd)
+        return read_trusted(dir_fd, name, root_ok=True)
     except FileNotFoundError:
         return None
-    except OSError as e:
-        if e.errno == errno.ELOOP:
+    except Untrusted as e:
+        if e.reason == "is a symbolic link":
             raise ValueError(f"{folder / name} is a symbolic link: only the export's own files are built") from None
+        raise _untrusted(e, folder / name) from None
+    except OSError as e:
         raise ValueError(f"cannot read {folder / name}: {e.strerror or e}") from None
-    with os.fdopen(fd, "rb") as f:
-        _trusted(f.fileno(), folder / name)
-        return f.read()
 
 
 def _manifest_problem(m: dict, c: str) -> str | None:
@@ -879,13 +874,14 @@ def read_export(folder, controller: str) -> tuple[dict, dict[str, bytes]]:
 
     folder = Path(folder)
     try:
-        dir_fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | getattr(os, "O_CLOEXEC", 0))
+        dir_fd = open_trusted_dir(folder, what=str(folder), root_ok=True)
+    except Untrusted as e:
+        raise _untrusted(e, folder) from None
     except OSError:
         raise ValueError(
             f"--controller-lib {folder}: no such folder; write one with 'rprs export-controller'"
         ) from None
     try:
-        _trusted(dir_fd, folder, is_dir=True)
         path = folder / f"rprs_{controller}.json"
         text = _read_trusted(dir_fd, folder, path.name)
         if text is None:
@@ -1176,15 +1172,17 @@ def _child(fn, w: int) -> int:
     import sys
 
     faulthandler.disable()  # a crash is reported by the parent, in one line, not as a dump of this child
+    failed: BaseException | None = None
+    out: tuple[Any, ...]
     try:
         out = ("ok", fn())
     except BaseException as e:  # noqa: BLE001 - every outcome goes back to the parent, which raises it
-        out = ("raise", type(e), e.args, dict(vars(e)))
+        failed, out = e, ("raise", type(e), e.args, dict(vars(e)))
     try:
         data = pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
         pickle.loads(data)  # an exception whose parts do not come back is sent as its text
     except Exception as err:  # noqa: BLE001
-        what = "its result" if out[0] == "ok" else f"{out[1].__name__}{out[2]}"
+        what = "its result" if failed is None else f"{type(failed).__name__}{failed.args}"
         data = pickle.dumps(("raise", RuntimeError, (f"the child process could not send {what} ({err})",), {}))
     for sig in (signal.SIGINT, signal.SIGTERM):  # the work is done: a late interrupt just ends the child
         signal.signal(sig, signal.SIG_DFL)

@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import errno
 import hashlib
 import os
 import platform
@@ -61,15 +60,12 @@ from pathlib import Path
 
 import casadi as ca
 
+from rprs.files import Untrusted, open_trusted_dir, read_trusted
 from rprs.runtime import memo, say_once
 
 CFLAGS = ["-O2", "-fPIC", "-shared"]
 LEFTOVER_AGE = 3600.0  # s: a .bad-* file or tmp* folder in the cache this old is a killed process's
 PRIVATE_AGE = 86400.0  # s: a private cache of ours this old, of a version that did not name its process, is removed
-_POSIX = all(hasattr(os, n) for n in ("O_DIRECTORY", "O_NOFOLLOW", "getuid")) and os.open in os.supports_dir_fd
-_DIR = os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
-_FILE = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
-_OTHERS_WRITE = stat.S_IWGRP | stat.S_IWOTH
 _loaded: dict[str, list[ca.Function]] = {}  # key -> loaded Functions, this process
 # key -> (file name in the cache, the private copy loaded, source key), this process (to ship to workers)
 _files: dict[str, tuple[str, Path, str]] = {}
@@ -84,8 +80,7 @@ COMPILE_LOG: dict[str, tuple[float, bool]] = {}
 COMPILES = {"count": 0}
 
 
-class _Refused(Exception):
-    """A folder or file that the cache must not trust, or a private folder that cannot be had (the text says why)."""
+_Refused = Untrusted  # a folder or file the cache must not trust, or a private folder that cannot be had
 
 
 @dataclass(frozen=True)
@@ -126,47 +121,8 @@ def _configured() -> Path:
 
 
 def _open_dir(path: Path, create: bool = False) -> int:
-    """A descriptor of the folder ``path``, reached one component at a time, each checked on its descriptor.
-
-    Raises ``_Refused`` (saying why) for a folder above that others can write to without the
-    sticky bit, or that belongs to another user (root excepted: so below a sticky folder, whose
-    other entries anyone may have made, the next one too), and a last folder that is not ours
-    or that others can write to; OSError when a component is missing (and not ``create``), not a folder, or a
-    symbolic link swapped in after ``realpath``. Missing folders are created 0700 when ``create``.
-    """
-    if not _POSIX:
-        raise _Refused("the compile cache needs a POSIX system (descriptor-relative opens)")
-    uid = os.getuid()
-    real = Path(os.path.realpath(path))
-    here = Path(real.anchor)
-    fd = os.open(here, _DIR)
-    try:
-        st = os.fstat(fd)
-        for part in real.parts[1:]:
-            mode = stat.S_IMODE(st.st_mode)
-            if st.st_uid not in (uid, 0):
-                raise _Refused(f"{here}, above the cache, belongs to another user")
-            if mode & _OTHERS_WRITE and not mode & stat.S_ISVTX:
-                raise _Refused(f"{here}, above the cache, is writable by other users (mode {mode:o}, no sticky bit)")
-            try:
-                child = os.open(part, _DIR, dir_fd=fd)
-            except FileNotFoundError:
-                if not create:
-                    raise
-                with contextlib.suppress(FileExistsError):
-                    os.mkdir(part, 0o700, dir_fd=fd)
-                child = os.open(part, _DIR, dir_fd=fd)
-            os.close(fd)
-            fd, here = child, here / part
-            st = os.fstat(fd)  # below a sticky folder too, the next one must be ours or root's: checked next
-        if st.st_uid != uid:
-            raise _Refused(f"{here} belongs to another user")
-        if st.st_mode & _OTHERS_WRITE:
-            raise _Refused(f"{here} is writable by other users (mode {stat.S_IMODE(st.st_mode):o})")
-        return fd
-    except BaseException:
-        os.close(fd)
-        raise
+    """A descriptor of the cache folder ``path``, checked up from the root (``rprs.files.open_trusted_dir``)."""
+    return open_trusted_dir(path, create=create, what="the cache")
 
 
 def _alive(pid: int) -> bool:
@@ -354,32 +310,8 @@ def _fallback(functions, key, reason):
 
 
 def _read_own(fd: int, name: str, limit: int | None = None) -> bytes:
-    """The bytes of the file ``name`` in the folder ``fd``: a regular file of ours that others cannot write.
-
-    Raises FileNotFoundError when there is none, ``_Refused`` when it fails a check, OSError otherwise.
-    """
-    try:
-        f = os.open(name, _FILE, dir_fd=fd)
-    except OSError as e:
-        if e.errno == errno.ELOOP:
-            raise _Refused("is a symbolic link") from None
-        raise
-    try:
-        st = os.fstat(f)
-        if not stat.S_ISREG(st.st_mode):
-            raise _Refused("is not a regular file")
-        if st.st_uid != os.getuid():
-            raise _Refused("belongs to another user")
-        if st.st_mode & _OTHERS_WRITE:
-            raise _Refused(f"is writable by other users (mode {stat.S_IMODE(st.st_mode):o})")
-        if limit is not None and st.st_size > limit:
-            raise _Refused("is too large")
-        chunks = []
-        while chunk := os.read(f, 1 << 20):
-            chunks.append(chunk)
-        return b"".join(chunks)
-    finally:
-        os.close(f)
+    """The bytes of ``name`` in the cache folder ``fd``: a regular file of ours that others cannot write."""
+    return read_trusted(fd, name, limit)
 
 
 def _read_entry(cache: _Cache, name: str) -> bytes | str | None:
@@ -389,7 +321,7 @@ def _read_entry(cache: _Cache, name: str) -> bytes | str | None:
     except FileNotFoundError:
         return None
     except _Refused as e:
-        return str(e)
+        return e.reason
     except OSError as e:
         return f"cannot be read ({e.strerror or e})"
     try:

@@ -112,7 +112,7 @@ def test_a_world_writable_cache_is_refused(tmp_path):
     shared.mkdir()
     os.chmod(shared, 0o777)
     compiles, where, err = tiny(shared)
-    assert where != shared and "writable by other users" in err
+    assert where != shared and "writable by others (mode 777)" in err
     assert not list(shared.glob("*.so"))
 
 
@@ -327,7 +327,7 @@ def test_a_library_of_another_user_is_refused(tmp_path, other_user):
     (lib,) = tmp_path.glob("rprs_tiny_*.so")
     os.chown(lib, *other_user)  # the bytes and the hash are still right
     compiles, _, err = tiny(tmp_path)
-    assert compiles == 1 and "belongs to another user; moved aside" in err, err
+    assert compiles == 1 and "belongs to another user (uid" in err and "moved aside" in err, err
     assert lib.stat().st_uid == 0 and list(tmp_path.glob("rprs_tiny_*.so.bad-*"))
 
 

@@ -510,6 +510,7 @@ def test_the_law_in_a_child_process_gives_the_numbers_of_the_law_in_this_one(sma
     counts, state = dict(law.status_counts), law.state
     law.reset()
     there = simulate_isolated(Polygon(), "pc", VP, duration=0.05, law=law, seed=3)
+    assert here.tau is not None and there.tau is not None and here.mu is not None and there.mu is not None
     assert np.array_equal(there.tau, here.tau) and np.array_equal(there.mu, here.mu)
     assert there.kappa_rms_mm == here.kappa_rms_mm
     # What the law counted and where it ended come back from the child.

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import errno
 import os
 import shutil
 import stat
@@ -258,6 +259,115 @@ def check_writable_file(path) -> Path:
     refuse_read_only(p)
     check_writable_dir(p.parent if str(p.parent) else ".")
     return p
+
+
+# ----------------------------------------------------------------------------- trusted reads
+
+_POSIX = all(hasattr(os, n) for n in ("O_DIRECTORY", "O_NOFOLLOW", "getuid")) and os.open in os.supports_dir_fd
+_DIR = os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+_FILE = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+_OTHERS_WRITE = stat.S_IWGRP | stat.S_IWOTH
+
+
+class Untrusted(ValueError):
+    """A folder or file another user could have written (or swapped): nothing in it is built, loaded or run.
+
+    ``str(e)`` names the path; ``e.reason`` is the same without it ("is a symbolic link").
+    """
+
+    def __init__(self, message: str, reason: str | None = None):
+        super().__init__(message)
+        self.reason = reason or message
+
+
+def _writable_by(mode: int) -> str:
+    return f"is writable by {'others' if mode & stat.S_IWOTH else 'its group'} (mode {stat.S_IMODE(mode):o})"
+
+
+def _owners(root_ok: bool) -> tuple[int, ...]:
+    return (os.getuid(), 0) if root_ok else (os.getuid(),)
+
+
+def open_trusted_dir(path, create: bool = False, what: str = "it", root_ok: bool = False) -> int:
+    """A descriptor of the folder ``path``, reached one component at a time, each checked on its descriptor.
+
+    What is then read through the descriptor (``read_trusted``) is what no other user could have
+    put there or swapped in between the check and the read. Raises ``Untrusted`` (saying why, ``what``
+    naming the folder in messages about those above it) for a folder above that others can write to
+    without the sticky bit or that belongs to another user (root excepted: so below a sticky folder,
+    whose other entries anyone may have made, the next one too), and a last folder that is not ours
+    (nor root's, with ``root_ok``) or that others can write to; OSError when a component is missing
+    (and not ``create``), not a folder, or a symbolic link swapped in after ``realpath``. Missing
+    folders are created 0700 when ``create``.
+    """
+    if not _POSIX:
+        raise Untrusted("trusted reads need a POSIX system (descriptor-relative opens)")
+    uid = os.getuid()
+    real = Path(os.path.realpath(path))
+    here = Path(real.anchor)
+    fd = os.open(here, _DIR)
+    try:
+        st = os.fstat(fd)
+        for part in real.parts[1:]:
+            mode = stat.S_IMODE(st.st_mode)
+            if st.st_uid not in (uid, 0):
+                raise Untrusted(f"{here}, above {what}, belongs to another user")
+            if mode & _OTHERS_WRITE and not mode & stat.S_ISVTX:
+                raise Untrusted(f"{here}, above {what}, is writable by other users (mode {mode:o}, no sticky bit)")
+            try:
+                child = os.open(part, _DIR, dir_fd=fd)
+            except FileNotFoundError:
+                if not create:
+                    raise
+                with contextlib.suppress(FileExistsError):
+                    os.mkdir(part, 0o700, dir_fd=fd)
+                child = os.open(part, _DIR, dir_fd=fd)
+            os.close(fd)
+            fd, here = child, here / part
+            st = os.fstat(fd)  # below a sticky folder too, the next one must be ours or root's: checked next
+        if st.st_uid not in _owners(root_ok):
+            raise Untrusted(f"{here} belongs to another user (uid {st.st_uid})", "belongs to another user")
+        if st.st_mode & _OTHERS_WRITE:
+            why = _writable_by(st.st_mode)
+            raise Untrusted(f"{here} {why}", why)
+        return fd
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def read_trusted(dir_fd: int, name: str, limit: int | None = None, root_ok: bool = False) -> bytes:
+    """The bytes of the file ``name`` in the folder ``dir_fd`` (see ``open_trusted_dir``), read through the
+    descriptor that was checked: a regular file, no symbolic link, ours (or root's, with ``root_ok``),
+    that others cannot write, of at most ``limit`` bytes.
+
+    Raises FileNotFoundError when there is none, ``Untrusted`` when it fails a check, OSError otherwise.
+    """
+    try:
+        f = os.open(name, _FILE, dir_fd=dir_fd)
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise Untrusted(f"{name} is a symbolic link", "is a symbolic link") from None
+        raise
+    try:
+        st = os.fstat(f)
+        why = None
+        if not stat.S_ISREG(st.st_mode):
+            why = "is not a regular file"
+        elif st.st_uid not in _owners(root_ok):
+            why = f"belongs to another user (uid {st.st_uid})"
+        elif st.st_mode & _OTHERS_WRITE:
+            why = _writable_by(st.st_mode)
+        elif limit is not None and st.st_size > limit:
+            why = "is too large"
+        if why is not None:
+            raise Untrusted(f"{name} {why}", why)
+        chunks = []
+        while chunk := os.read(f, 1 << 20):
+            chunks.append(chunk)
+        return b"".join(chunks)
+    finally:
+        os.close(f)
 
 
 def refuse_read_only(path) -> None:

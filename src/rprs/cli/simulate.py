@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 from . import _common as c
 
 
@@ -82,7 +85,8 @@ def run(args) -> int:
             "stream it to disk"
         )
     lib = None
-    run_sim, crashed = simulate, ()
+    run_sim: Callable[..., Any] = simulate
+    crashed: tuple[type[BaseException], ...] = ()
     if args.controller_lib is not None:
         from rprs.control.export import LawCrashed, load_law, simulate_isolated
 
