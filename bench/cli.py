@@ -9,7 +9,12 @@ call in this process for the others; it prints both and their ratio. It also tim
 bare ``import numpy, casadi``, the floor every command pays. The targets (issue 14):
 ``simulate`` (the circle, 100 s simulated) a whole process within 1.5 x its loop plus
 that import; ``optimize --workspace W1`` within 5 s; ``fk --joints-file`` (a 120 s log
-at 1 kHz on vp) within 20 us a sample for its core, ``fk_track``.
+at 1 kHz on vp) within 20 us a sample for its core, ``fk_track``. Issue 22: the same log,
+read and its poses written with ``--out`` (``fk-out``), within 1.5 x ``fk_track`` plus the
+command's own start-up, which is the same command on a log of two rows (its imports,
+pandas among them, and its argument checks).
+
+    python -m bench.cli --only fk,fk-out    # some of the commands
 """
 
 from __future__ import annotations
@@ -56,6 +61,7 @@ def _best(fn, repeat):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeat", type=int, default=3, help="runs of each command; the best counts (default 3)")
+    ap.add_argument("--only", metavar="NAMES", help="comma-separated commands to time (default: all)")
     args = ap.parse_args()
     import warnings
 
@@ -76,17 +82,14 @@ def main():
     tmp = Path(tempfile.mkdtemp(prefix="rprs-bench-cli-"))
     log = Circle(orientation_scale=0.2)
     Q = ik(log(np.arange(120_000) * 1e-3)[0], VP).q
-    np.savetxt(
-        tmp / "log.csv",
-        np.c_[np.degrees(Q[:, :3]), Q[:, 3:]],
-        delimiter=",",
-        header="TH1,TH2,TH3,D1,D2,D3",
-        comments="",
-    )
+    log_rows = np.c_[np.degrees(Q[:, :3]), Q[:, 3:]]
+    for name, rows in (("log.csv", log_rows), ("log2.csv", log_rows[:2])):
+        np.savetxt(tmp / name, rows, delimiter=",", header="TH1,TH2,TH3,D1,D2,D3", comments="")
     floor = _import_floor(args.repeat)
     cores = {
         "ik": lambda: check_pose(mu, W3),
         "fk": lambda: fk_track(Q, VP),
+        "fk-out": lambda: fk_track(Q, VP),
         "reach": lambda: PathTask(Polygon()).certify(VP),
         "model": lambda: model(W3, compiled=False).mass_matrix(mu, np.ones(11)),
         "effort": lambda: efforts(TaskSamples.from_path(Polygon()), VP),
@@ -97,6 +100,7 @@ def main():
     commands: dict[str, list] = {
         "ik": ["ik", "--pose", "0.05", "0", "0.2", "0", "0", "0", "--json"],
         "fk": ["fk", "--joints-file", tmp / "log.csv", "--design", "vp", "--out", tmp / "poses.csv", "--json"],
+        "fk-out": ["fk", "--joints-file", tmp / "log.csv", "--design", "vp", "--out", tmp / "poses.csv"],
         "reach": ["reach", "--path", "polygon", "--design", "vp", "--json"],
         "model": ["model", "--pose", "0.05", "0", "0.2", "0", "0", "0", "--json"],
         "effort": ["effort", "--path", "polygon", "--design", "vp", "--json"],
@@ -105,6 +109,11 @@ def main():
         "export": ["export", "--design", "vp", "--out", tmp / "robot.xml", "--json"],
         "export-controller": ["export-controller", "--controller", "pc", "--design", "vp", "--out", tmp / "pc"],
     }
+    if args.only:
+        unknown = set(args.only.split(",")) - set(commands)
+        if unknown:
+            ap.error(f"--only: no command {', '.join(sorted(unknown))}; choose from {', '.join(commands)}")
+        commands = {k: v for k, v in commands.items() if k in args.only.split(",")}
     simulate(Circle(), "pc", duration=1.0, disturbances=Disturbances.off())  # load the libraries once
     print(f"whole process against its core, best of {args.repeat}; `import numpy, casadi` alone: {floor:.3f} s")
     print(f"  {'command':18s} {'process':>9s} {'core':>9s} {'ratio':>7s}  target")
@@ -122,6 +131,16 @@ def main():
             elif name == "fk":
                 us = core / len(Q) * 1e6
                 verdict = f"fk_track {us:.1f} us a sample of {len(Q)} <= 20 us: {'met' if us <= 20 else 'NOT met'}"
+            elif name == "fk-out":
+                start, _ = _process(
+                    [str(a) if a != tmp / "log.csv" else str(tmp / "log2.csv") for a in argv], args.repeat
+                )
+                target = 1.5 * core + start
+                verdict = (
+                    f"<= 1.5 x fk_track + start-up ({start:.2f} s, a 2-row log) = {target:.2f} s: "
+                    f"{'met' if wall <= target else 'NOT met'}; read, write and the rest "
+                    f"{max(wall - start - core, 0.0):.2f} s"
+                )
             print(f"  {name:18s} {wall:8.2f}s {core:8.3f}s {wall / core:6.1f}x  {verdict}")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

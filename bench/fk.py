@@ -9,6 +9,9 @@
 - fk_all on random reachable poses of paper-W3 and vp, in milliseconds a pose, against the
   scalar search it replaced (tests/fk_reference.py, the baseline: brentq bracket by bracket, Newton
   one candidate at a time) and against its 2 ms target.
+- The files of ``fk --joints-file --out`` on the vp log: reading the joints (``read_table``) and
+  writing the poses (``write_table``), against the writer it replaced (``repr`` of every number,
+  joined in Python) and pandas' ``to_csv``; the target (issue 22) leaves them half of fk_track's time.
 
 Every time is the best of --repeat runs, so that other work on the machine counts little.
 """
@@ -63,6 +66,46 @@ def bench_track(name, geom, path, seconds, baseline_samples, repeat, smooth=True
     print(
         f"  {'':34s} {t_track:7.2f} s for the log; max |pose - IK pose| {err:.1e}; failed {len(track.failed)}; "
         f"mode changes {len(track.mode_changes)}; full searches {track.full_searches}"
+    )
+
+
+def bench_files(geom, path, seconds, repeat):
+    import tempfile
+    from pathlib import Path
+
+    import pandas as pd
+
+    from rprs.dynamics import forward_kinematics as fkin
+    from rprs.dynamics import kinematics as kin
+    from rprs.dynamics.paths import POSE_COLUMNS, read_table, write_table
+
+    mu = path(np.arange(0.0, seconds, 1e-3))[0]
+    Q = kin.ik(mu, geom).q
+    t_track, track = best_of(lambda: fkin.fk_track(Q, geom), repeat)
+    rows = np.c_[track.poses[:, :3], np.degrees(track.poses[:, 3:])]
+    with tempfile.TemporaryDirectory() as tmp:
+        joints, poses = Path(tmp) / "joints.csv", Path(tmp) / "poses.csv"
+        write_table(joints, ("TH1", "TH2", "TH3", "D1", "D2", "D3"), np.c_[np.degrees(Q[:, :3]), Q[:, 3:]])
+        t_read, back = best_of(lambda: read_table(joints, ("TH1", "TH2", "TH3", "D1", "D2", "D3")), repeat)
+        t_write, _ = best_of(lambda: write_table(poses, POSE_COLUMNS, rows), repeat)
+        exact = np.array_equal(read_table(poses, POSE_COLUMNS), rows)
+
+        def by_repr():  # the writer fk --out had before issue 22
+            lines = [",".join(POSE_COLUMNS)] + [",".join(repr(float(v)) for v in r) for r in rows]
+            poses.write_text("\n".join(lines) + "\n")
+
+        t_repr, _ = best_of(by_repr, max(1, repeat // 3))
+        frame = pd.DataFrame(rows, columns=list(POSE_COLUMNS))
+        t_pandas, _ = best_of(lambda: frame.to_csv(poses, index=False, float_format="%.17g"), max(1, repeat // 3))
+    files = t_read + t_write
+    print(
+        f"  {len(Q)} samples: read the joints {t_read:.3f} s, write the poses {t_write:.3f} s (exact: {exact}); "
+        f"the former writer {t_repr:.3f} s ({t_repr / t_write:.1f}x), pandas to_csv {t_pandas:.3f} s "
+        f"({t_pandas / t_write:.1f}x)"
+    )
+    print(
+        f"  read + write {files:.3f} s against fk_track {t_track:.3f} s: {files / t_track:.2f} x; "
+        f"target <= 0.5 x: {'met' if files <= 0.5 * t_track else 'MISSED'}"
     )
 
 
@@ -122,6 +165,8 @@ def main():
         args.repeat,
         smooth=False,
     )
+    print("files of fk --joints-file --out: the vp log read, its poses written")
+    bench_files(DESIGNS["vp"], Circle(orientation_scale=0.2), args.seconds, args.repeat)
     print("fk_all: every assembly mode of one joint vector")
     bench_fk_all(
         [(n, DESIGNS[n]) for n in ("paper-W3", "vp")],

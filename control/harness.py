@@ -314,14 +314,17 @@ def _series(parts: list) -> dict:
 def _csv_writer(f):
     """A ``keep`` that appends each chunk's rows to the open CSV file f, the header first (so that a run
     stopped at its first sample still leaves a CSV with its header, as an in-memory run's would)."""
-    import pandas as pd
+    from rprs.dynamics.numtext import format_rows
 
     header = [True]
 
     def write(piece) -> None:
         if len(piece[0]) or header[0]:
             t, mu_r, mu, _, tau, eta, rho, s = piece
-            pd.DataFrame(table_columns(t, mu_r, mu, tau, eta, rho, s)).to_csv(f, index=False, header=header[0])
+            cols = table_columns(t, mu_r, mu, tau, eta, rho, s)
+            if header[0]:
+                f.write(",".join(cols) + "\n")
+            f.write(format_rows(np.column_stack(list(cols.values()))))  # as SimulationResult.to_csv writes
             header[0] = False
 
     return write

@@ -235,11 +235,13 @@ class SimulationResult:
         A run that did not complete is no result: its rows go beside ``path``, under
         ``rprs.files.incomplete_name(path)``, and an earlier file at ``path`` stays as it was.
         """
-        from rprs.files import atomic_write, incomplete_name
+        from rprs.dynamics.paths import write_table
+        from rprs.files import incomplete_name
 
-        frame = self.to_pandas()
+        self._series()
+        cols = table_columns(self.t, self.mu_r, self.mu, self.tau, self.eta, self.rho, self.s)
         target = Path(path) if self.completed else incomplete_name(path)
-        return atomic_write(target, lambda tmp: frame.to_csv(tmp, index=False))
+        return write_table(target, list(cols), np.column_stack(list(cols.values())))
 
 
 def table_columns(t, mu_r, mu, tau, eta, rho, s) -> dict:

@@ -22,7 +22,7 @@ import random
 import time
 from collections.abc import Callable
 from concurrent.futures import Executor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
@@ -230,11 +230,13 @@ def ga_run(
     progress,
     book,
     stop_when_feasible=False,
+    initial=None,
 ) -> GAState:
     """Generations of the single-objective GA until a stall, the cap, or (optionally) a feasible best.
 
     Elitism (5 %), binary tournaments (DEAP's selTournament), SBX crossover for 80 % of
     the rest and polynomial mutation for the others (DEAP's bounded operators).
+    ``initial`` (m, 3) designs take the first places of a fresh population (a warm start).
     """
     from deap import tools as deap
 
@@ -245,6 +247,9 @@ def ga_run(
     n_cross = round(0.8 * (pop_size - elite))
     if state is None:
         X = lo + (hi - lo) * rng.random((pop_size, 3))
+        if initial is not None:  # drawn all the same, so a warm start leaves the later draws as they were
+            warm = np.clip(np.atleast_2d(np.asarray(initial, dtype=float)), lo, hi)[:pop_size]
+            X[: len(warm)] = warm
         F, G = evaluate_population(problem, X, executor, chunks)
         state = GAState(make_population(X, Fit), F, G)
     _assign(state.pop, state.F, state.G, problem)
@@ -477,6 +482,7 @@ def optimize(
     active_set: bool = True,
     stop_when_feasible: bool = False,
     efforts=None,
+    initial=None,
 ) -> SizingResult:
     """Size a design for a task and certify it over the whole task.
 
@@ -499,6 +505,8 @@ def optimize(
     stop_when_feasible : stop at the first certified feasible design (a feasibility test)
     efforts : ``objectives.EffortTerms`` with effort bounds (max_torque, max_force) to meet
         along the task; the answer's peaks are checked on every sample
+    initial : (m, 3) designs r, l, d_max in m to start from (a warm start): the first
+        members of the GA's first population, DE's first guess
     """
     from deap import tools as deap
 
@@ -540,11 +548,13 @@ def optimize(
                     progress=progress,
                     book=book,
                     stop_when_feasible=stop_when_feasible,
+                    initial=initial,
                 )
                 X, F, G = np.array(state.pop), state.F, state.G
                 gens = state.generation
             else:
-                X, F, G, g = _de(problem, int(rng.integers(SEED_MAX)), pop, generations, progress, book)
+                x0 = None if initial is None else np.atleast_2d(initial)[0]
+                X, F, G, g = _de(problem, int(rng.integers(SEED_MAX)), pop, generations, progress, book, x0)
                 gens += g
             k = best_index(F, G, problem)
             if problem.violation(G)[k] > 0:
@@ -773,8 +783,8 @@ def _relaxed_hint(
     return binding, "infeasible within the bounds: " + "; ".join(parts) + f" [limits in tension: {', '.join(binding)}]"
 
 
-def _de(problem, seed, pop, generations, progress, book):
-    """scipy's differential evolution on the same evaluation, with its own feasibility rules."""
+def _de(problem, seed, pop, generations, progress, book, x0=None):
+    """scipy's differential evolution on the same evaluation, with its own feasibility rules; x0 a first guess."""
     from scipy.optimize import NonlinearConstraint, differential_evolution
 
     def cb(intermediate_result):
@@ -801,6 +811,7 @@ def _de(problem, seed, pop, generations, progress, book):
         vectorized=True,
         updating="deferred",
         callback=cb,
+        x0=None if x0 is None else np.clip(x0, problem.bounds[:, 0], problem.bounds[:, 1]),
         constraints=NonlinearConstraint(lambda X: problem.evaluate(np.atleast_2d(X.T))[1].T, -np.inf, 0.0),
     )
     X = res.x[None]
@@ -851,34 +862,129 @@ def least_d_max(task, r: float, l: float, limits: ReachLimits = ReachLimits()) -
 # ----------------------------------------------------------------------------- how far a path's orientation can go
 
 
-def max_orientation_scale(make_task, *, tol: float = 0.005, hi: float = 1.0, progress=None, **opts):
+def recentred(task, x, limits: ReachLimits = ReachLimits(), bounds=EQ32, rounds: int = 3) -> np.ndarray:
+    """A design near x where the least margin over the task is largest: the warm start of a step of the bisection.
+
+    Nelder-Mead from x's (r, l) on the least of the scaled margins (as the GA compares
+    them) but the stroke's upper end, over the task's seed poses and, each round, the
+    worst poses of the certificate of the design so far; then the least d_max the task
+    needs at that (r, l) (``least_d_max``). As the task changes a little, the region of
+    feasible designs moves and shrinks a little: this follows it from the last design
+    certified, where a population drawn at random rarely lands once it is thin.
+
+    Parameters
+    ----------
+    task : the task (any of ``design.task``)
+    x : (3,) r, l, d_max in m, the design to start from
+    limits : the reach limits
+    bounds : (3, 2) bounds on r, l, d_max in m
+    rounds : certificates whose worst poses join the poses the margins are taken over
+
+    Returns
+    -------
+    (3,) r, l, d_max in m, within the bounds (certified or not).
+    """
+    from scipy.optimize import minimize
+
+    b = np.asarray(bounds, dtype=float)
+    lo, hi = b[:2, 0], b[:2, 1]
+    problem = SizingProblem(task.seed_poses(), limits)
+    rl = np.clip(np.asarray(x, dtype=float)[:2], lo, hi)
+
+    def least_margin(y):  # at the longest stroke any design may have, only the stroke's lower end can bind
+        return float(problem.evaluate(np.r_[np.clip(y, lo, hi), MAX_LENGTH][None])[1][0].max())
+
+    def certified_margin(y):  # the same least margin, over the whole task
+        report = task.certify(Geometry(float(y[0]), float(y[1]), MAX_LENGTH), limits)
+        return report, max(-report.worst[name].margin / _SCALE[name] for name in LIMITS)
+
+    report, _ = certified_margin(rl)
+    for _ in range(rounds):
+        problem.add_poses(np.array([w.pose for w in report.worst.values()] + _crossing_poses(task, report)))
+        res = minimize(least_margin, rl, method="Nelder-Mead", options={"xatol": 1e-8, "fatol": 1e-10})
+        rl = np.clip(res.x, lo, hi)
+        report, whole = certified_margin(rl)
+        if whole <= res.fun + 1e-6:  # the poses it was taken over hold the task's worst: done
+            break
+    geom, _ = least_d_max(task, float(rl[0]), float(rl[1]), limits)
+    return np.r_[rl, np.clip(geom.d_max, b[2, 0], b[2, 1])]
+
+
+def max_orientation_scale(make_task, *, tol: float = 0.001, hi: float = 1.0, progress=None, **opts):
     """The largest orientation scale k in [0, hi] at which a certified design exists, by bisection to ``tol``.
 
-    ``make_task(k)`` builds the task at scale k. Returns (k, SizingResult at k), or
-    (None, the result at 0) when not even k = 0 admits a design. Each step asks the GA
-    for any certified design (``stop_when_feasible``). ``progress`` gets each step after
-    k = 0, from ``hi`` on: its ``orientation_scale``, ``certified`` and ``result``.
+    SPEC section 7, "Sizing for a task". ``make_task(k)`` builds the task at scale k;
+    ``opts`` go to ``optimize`` (seed, pop, generations, limits, bounds, executor, ...).
+    A scale k is feasible when a design certified at a smaller scale so far is certified
+    at k too (each is tried first, the latest first), or else when the GA, warm-started
+    from the last feasible design moved to the middle of its feasible region at k
+    (``recentred``) and from every design certified so far (the first members of its
+    seeded population), certifies one, stopping at the first. So the test at k is
+    reproducible and never loses what a smaller scale found. Below ``hi`` the bisection
+    tries only multiples of ``tol``, and ends only when its upper end was searched from
+    the design at its lower end: the answer is the largest multiple found feasible,
+    whatever ``hi`` it started from.
+
+    Returns
+    -------
+    (k, SizingResult): the largest feasible scale and a design certified at exactly k
+    (its ``report`` is ``make_task(k).certify`` of it, its ``max_orientation_scale`` is k);
+    k = hi when hi is feasible, else k + tol or less was found infeasible. (None, the
+    result at 0) when not even k = 0 admits a design. ``progress`` gets each step after
+    k = 0, from ``hi`` on: its ``orientation_scale``, ``certified``, ``result`` and
+    ``source`` ("earlier design" or "GA").
     """
+    if not (math.isfinite(tol) and tol > 0):
+        raise ValueError(f"orientation scale tolerance must be positive, got {tol}")
+    if not (math.isfinite(hi) and hi >= 0):
+        raise ValueError(f"orientation scale upper bound must be a finite scale >= 0, got {hi}")
+    if opts.get("efforts") is not None:
+        raise ValueError("effort bounds belong to one task: the orientation scale is bisected on the reach limits")
     opts = {**opts, "relax": False, "stop_when_feasible": True}
-    at0 = optimize(make_task(0.0), **opts)
-    if not at0.certified:
-        return None, at0
-    top = optimize(make_task(hi), **opts)
-    if progress:
-        progress({"orientation_scale": hi, "certified": top.certified, "result": top})
-    if top.certified:
-        return hi, top
-    lo, best = 0.0, at0
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        res = optimize(make_task(mid), **opts)
-        if progress:
-            progress({"orientation_scale": mid, "certified": res.certified, "result": res})
+    limits = opts.get("limits", ReachLimits())
+    found: list[tuple[float, SizingResult]] = []  # (scale, design certified there), in the order found
+
+    def attempt(k: float) -> tuple[SizingResult, str]:
+        task = make_task(k)
+        for k_was, was in reversed(found):
+            assert was.geometry is not None  # a certified result has its design
+            report = task.certify(was.geometry, limits)
+            if report.feasible:
+                message = f"certified feasible (the design the search certified at orientation scale {k_was:g})"
+                return replace(was, task=task, report=report, message=message), "earlier design"
+        if not found:  # k = 0: nothing to start from
+            return optimize(task, **opts), "GA"
+        last = found[-1][1]
+        warm = [recentred(task, last.x, limits, last.bounds)] + [was.x for _, was in reversed(found)]
+        return optimize(task, initial=np.array(warm), **opts), "GA"
+
+    def step(k: float) -> SizingResult:
+        res, source = attempt(k)
         if res.certified:
-            lo, best = mid, res
+            res.max_orientation_scale = k
+            found.append((k, res))
         else:
-            hi = mid
-    return lo, best
+            failed[k] = len(found)
+        if progress and k > 0:
+            progress({"orientation_scale": k, "certified": res.certified, "result": res, "source": source})
+        return res
+
+    failed: dict[float, int] = {}  # scale found infeasible -> how many certified designs its search started from
+    if not (at0 := step(0.0)).certified:
+        return None, at0
+    if hi == 0 or step(hi).certified:
+        return hi, found[-1][1]
+    # Bisection on the multiples n * tol below hi, between the largest feasible scale and the least infeasible one.
+    while above := [k for k in failed if k > found[-1][0]]:
+        k_lo, upper = found[-1][0], min(above)
+        n_lo, n_hi = round(k_lo / tol), math.ceil(upper / tol - 1e-9)
+        if n_hi - n_lo > 1:
+            step(round((n_lo + n_hi) // 2 * tol, 12))
+        elif failed[upper] < len(found):  # closed, but the upper end was searched before the design at k_lo was found
+            step(upper)
+        else:
+            break
+    return found[-1][0], found[-1][1]
 
 
 __all__ = [
@@ -886,6 +992,7 @@ __all__ = [
     "SizingResult",
     "optimize",
     "max_orientation_scale",
+    "recentred",
     "evaluate_population",
     "least_d_max",
     "deap_tools",

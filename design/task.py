@@ -26,7 +26,13 @@ from .workspace import Report, Worst, box_poses, check_box, orientation_rows, wo
 if TYPE_CHECKING:
     from rprs.dynamics.paths import ReferencePath
 
-SAMPLE_PERIOD = 0.01  # s: SPEC asks at least one sample per 10 ms of path time
+SAMPLE_PERIOD = 0.01  # s: SPEC asks at least one sample per 10 ms of path time,
+POSITION_STEP = 1e-3  # m: and per 1 mm of position change,
+ANGLE_STEP = math.radians(0.5)  # rad: or 0.5 deg of orientation change, whichever is denser
+MAX_PATH_SAMPLES = 20_000_000  # samples of one path's certificate at most (its times and s, 8 bytes each, kept)
+PIECE = 1 << 16  # samples judged at once: the certificate's memory is bounded whatever the path's length
+_SPLIT_BLOCK = 1024  # intervals of the 10 ms grid that sample_times splits at once
+_MIN_INTERVAL = 1e-9  # s: sample_times splits no interval below this (a path that jumps)
 _GOLDEN = (math.sqrt(5) - 1) / 2
 
 
@@ -111,14 +117,101 @@ class PoseTask:
         return f"{len(self.poses)} poses ({self.name})"
 
 
+def sample_times(
+    path: ReferencePath,
+    period: float = SAMPLE_PERIOD,
+    position_step: float = POSITION_STEP,
+    angle_step: float = ANGLE_STEP,
+    cap: int = MAX_PATH_SAMPLES,
+) -> np.ndarray:
+    """The times (s) at which a path is certified: at most ``period`` apart, and at most
+    ``position_step`` (m) or ``angle_step`` (rad) of pose change apart (SPEC section 7).
+
+    The uniform grid at ``period`` comes first, and stays where it is dense enough (as on the
+    paper's slow paths). Every interval is then split into as many equal parts as its pose
+    change asks, again until none asks more. An interval's change is the larger of the chord
+    between its two samples and the faster end's speed (|dmu| of the path) times its length,
+    for the position (the norm over X, Y, Z) and for the orientation (the norm over the three
+    angles). An interval shorter than 1 ns is split no further: the path jumps there. The grid
+    is built a piece at a time, so memory stays bounded; ValueError if it would pass ``cap``
+    samples.
+    """
+    duration = float(path.duration)
+    n = int(math.ceil(duration / period - 1e-9)) + 1
+    if n > cap:
+        raise ValueError(_too_many(path, n, period, position_step, angle_step, cap))
+    base = np.linspace(0.0, duration, n)
+    # A first count from the grid alone refuses a task that needs too many before any is kept.
+    first = 1
+    for a in range(0, n - 1, _SPLIT_BLOCK):
+        t = base[a : a + _SPLIT_BLOCK + 1]
+        mu, dmu, _ = path(t)
+        first += int(_parts(t, mu, dmu, position_step, angle_step).sum())
+    if first > cap:
+        raise ValueError(_too_many(path, first, period, position_step, angle_step, cap))
+    pieces, total = [base[:1]], 1
+    for a in range(0, n - 1, _SPLIT_BLOCK):
+        piece = _split(path, base[a : a + _SPLIT_BLOCK + 1], position_step, angle_step, cap - total)
+        if piece is None:
+            raise ValueError(_too_many(path, cap + 1, period, position_step, angle_step, cap))
+        pieces.append(piece[1:])
+        total += len(piece) - 1
+    return np.concatenate(pieces)
+
+
+def _too_many(path, need, period, position_step, angle_step, cap) -> str:
+    return (
+        f"the {path.name} ({path.duration:g} s) needs at least {need:,} samples to be certified (one per "
+        f"{period * 1e3:g} ms and per {position_step * 1e3:g} mm or {math.degrees(angle_step):g} deg of pose change), "
+        f"more than the {cap:,} a certificate takes; certify a shorter or slower path"
+    )
+
+
+def _split(path, t, position_step, angle_step, room) -> np.ndarray | None:
+    """``sample_times`` on one piece of the grid (both ends kept); None past ``room`` more samples."""
+    mu, dmu, _ = path(t)
+    while True:  # each pass at least halves every interval it splits, none below 1 ns: this ends
+        k = _parts(t, mu, dmu, position_step, angle_step)
+        i = np.flatnonzero(k > 1)
+        if not len(i):
+            return t
+        reps = k[i] - 1
+        extra = int(reps.sum())
+        if len(t) - 1 + extra > room:
+            return None
+        j = np.arange(1, extra + 1) - np.repeat(np.cumsum(reps) - reps, reps)  # 1 .. k - 1 in each interval
+        new = np.repeat(t[i], reps) + np.repeat(t[i + 1] - t[i], reps) * j / np.repeat(k[i], reps)
+        m2, d2, _ = path(new)
+        at = np.repeat(i + 1, reps)
+        t, mu, dmu = np.insert(t, at, new), np.insert(mu, at, m2, axis=0), np.insert(dmu, at, d2, axis=0)
+
+
+def _parts(t, mu, dmu, position_step, angle_step) -> np.ndarray:
+    """Into how many equal parts each interval of the samples must be split (1: none)."""
+    dt = np.diff(t)
+    change = []
+    for cols, step in ((slice(0, 3), position_step), (slice(3, 6), angle_step)):
+        chord = np.linalg.norm(np.diff(mu[:, cols], axis=0), axis=1)
+        speed = np.linalg.norm(dmu[:, cols], axis=1)
+        change.append(np.maximum(chord, np.maximum(speed[:-1], speed[1:]) * dt) / step)
+    ratio = np.maximum(*change)
+    ratio = np.where(np.isfinite(ratio), ratio, 1.0)  # a pose that is not finite is the margins' to judge
+    finest = np.maximum(np.floor(dt / _MIN_INTERVAL), 1.0)
+    return np.clip(np.ceil(ratio), 1.0, finest).astype(np.int64)  # a still interval is one part
+
+
 @dataclass(frozen=True, eq=False)
 class PathTask:
     """A path followed in time, certified continuously: dense samples, then every local minimum refined.
 
-    ``sample_period`` must be at most 10 ms (SPEC). Each margin (per leg and side, and s)
-    is sampled; each local minimum is refined between its neighbours by golden-section
-    search on the path itself; a sign change of s between two samples, or a refined
-    minimum of s below zero, is a crossing of the forward singularity.
+    The samples (``times``, from ``sample_times``) are at most ``sample_period`` (10 ms at most,
+    SPEC) apart, and at most 1 mm or 0.5 deg of pose change apart, whichever is denser. Each
+    margin (per leg and side, and s) is sampled; each local minimum is refined between its
+    neighbours by golden-section search on the path itself. Each sign change of s between
+    two samples is a crossing of the forward singularity, and so are the two ends of a dip of
+    s below zero between positive samples (a refined minimum) or of a rise above zero between
+    negative ones (a refined maximum). The samples are judged a piece at a time, so memory
+    stays bounded however many there are.
     """
 
     path: ReferencePath
@@ -130,15 +223,18 @@ class PathTask:
     def __post_init__(self):
         if not (0 < self.sample_period <= SAMPLE_PERIOD):
             raise ValueError(f"a path is certified with at least one sample per {SAMPLE_PERIOD * 1e3:g} ms")
-        n = int(math.ceil(self.path.duration / self.sample_period - 1e-9)) + 1
-        object.__setattr__(self, "times", np.linspace(0.0, self.path.duration, n))
+        object.__setattr__(self, "times", sample_times(self.path, self.sample_period))
 
     def poses_at(self, t) -> np.ndarray:
-        return self.path(np.asarray(t, dtype=float))[0]
+        t = np.asarray(t, dtype=float)
+        if t.ndim != 1 or len(t) <= PIECE:
+            return self.path(t)[0]
+        return np.concatenate([self.path(t[a : a + PIECE])[0] for a in range(0, len(t), PIECE)])
 
     def seed_poses(self) -> np.ndarray:
+        n = int(math.ceil(self.path.duration / self.sample_period - 1e-9)) + 1
         every = max(1, int(round(self.seed_period / self.sample_period)))
-        return self.poses_at(self.times[::every])
+        return self.poses_at(np.linspace(0.0, self.path.duration, n)[::every])
 
     def scan_poses(self) -> np.ndarray:
         return self.poses_at(self.times)
@@ -154,52 +250,76 @@ class PathTask:
 
     def certify(self, geom: Geometry, limits: ReachLimits = ReachLimits()) -> Report:
         t = self.times
-        mu = self.poses_at(t)
-        m = kin.margins(mu, geom, limits)
-        series: list[tuple[str, int | None, np.ndarray]] = [
-            (key, leg, m[key][:, leg]) for key in kin.MARGIN_KEYS if key != "singularity" for leg in range(3)
-        ]
-        series.append(("singularity", None, m["singularity"]))
-        evaluations = len(t)
-        candidates = []  # (limit, leg, t_lo, t_hi, key)
-        for key, leg, v in series:
-            k = _local_minima(v)
-            lo, hi = t[np.maximum(k - 1, 0)], t[np.minimum(k + 1, len(t) - 1)]
-            candidates += [(key, leg, a, b) for a, b in zip(lo, hi)]
-        refined, n_eval = self._refine(candidates, geom, limits)
-        evaluations += n_eval
-        sample_worst = worst_over_poses(mu, geom, limits, times=t)
+        n = len(t)
+        s = np.empty(n)  # s at every sample, for the crossings
+        found: list[list[np.ndarray]] = [[] for _ in _SERIES]  # per series, its local minima's sample indices
+        changes = []  # i where s changes sign between samples i and i + 1
+        sample_worst = None
+        for a in range(0, n, PIECE):
+            b = min(a + PIECE, n)
+            lo, hi = max(a - 1, 0), min(b + 1, n)  # a neighbour on each side, to judge the piece's own ends
+            mu = self.poses_at(t[lo:hi])
+            m = kin.margins(mu, geom, limits)
+            V = _series_values(m)
+            own = slice(a - lo, b - lo)
+            s[a:b] = m["singularity"][own] + limits.s_min
+            for c in range(len(_SERIES)):
+                k = _local_minima(V[:, c]) + lo
+                found[c].append(k[(k >= a) & (k < b)])
+            sv = m["singularity"] + limits.s_min
+            k = np.flatnonzero(np.sign(sv[1:]) * np.sign(sv[:-1]) < 0) + lo
+            changes.append(k[(k >= a) & (k < b)])
+            piece = worst_over_poses(mu[own], geom, limits, times=t[a:b], margins={key: v[own] for key, v in m.items()})
+            sample_worst = piece if sample_worst is None else _earliest_worst(sample_worst, piece)
+        assert sample_worst is not None  # a path has one sample at least
+        # Candidates, series by series in order of time: the order in which ties are settled.
+        code = np.concatenate([np.full(sum(len(k) for k in f), c) for c, f in enumerate(found)]).astype(int)
+        k = np.concatenate([np.concatenate(f) for f in found]).astype(int)
+        rise = _SERIES_SIGN[code] < 0
+        keep = ~rise | (s[k] < 0)  # a maximum of s matters only below zero: it may rise above it between samples
+        code, k, rise = code[keep], k[keep], rise[keep]
+        tm, value = self._refine(code, t[np.maximum(k - 1, 0)], t[np.minimum(k + 1, n - 1)], geom, limits)
+        evaluations = n + len(code) * (self.refine_iterations + 2)
         worst = dict(sample_worst.worst)
-        for (key, leg, _, _), (tm, value) in zip(candidates, refined):
-            name = kin.MARGIN_KEYS[key]
-            if value < worst[name].margin:
-                worst[name] = Worst(float(value), self.poses_at(tm), None if leg is None else leg + 1, float(tm))
-        # Crossings: a sign change between samples, or a refined dip of s below zero between positive ones.
-        s = m["singularity"] + limits.s_min
-        crossings = [float(x) for x in self._sign_changes(t, s, geom, limits)]
-        for (key, _, _, _), (tm, value) in zip(candidates, refined):
-            if key == "singularity" and value + limits.s_min < 0:
-                i = int(np.searchsorted(t, tm))
-                if 0 < i < len(t) and s[i - 1] > 0 and s[min(i, len(t) - 1)] > 0:
-                    crossings.append(float(tm))
-        return Report(worst, evaluations, sorted(set(crossings)))
+        for name in kin.LIMIT_NAMES:
+            sel = np.flatnonzero(np.isin(code, _LIMIT_CODES[name]))
+            if len(sel):
+                j = sel[int(np.argmin(value[sel]))]
+                if value[j] < worst[name].margin:
+                    leg = _SERIES[code[j]][1]
+                    worst[name] = Worst(
+                        float(value[j]), self.poses_at(tm[j]), None if leg is None else leg + 1, float(tm[j])
+                    )
+        # Crossings: every sign change between samples, and both ends of a refined dip (or rise) of s
+        # through zero between samples on the other side of it.
+        k = np.concatenate(changes).astype(int)
+        brackets = [(t[k], t[k + 1], s[k])]
+        sing = _SERIES_KEY[code] == "singularity"
+        s_m = np.where(rise, -value, value) + limits.s_min  # s at the refined extremum
+        i = np.searchsorted(t, tm)
+        inner = sing & (i > 0) & (i < n)
+        i = np.clip(i, 1, n - 1)
+        lone = inner & (np.sign(s[i - 1]) * np.sign(s_m) < 0) & (np.sign(s[i]) * np.sign(s_m) < 0)
+        brackets += [(t[i - 1][lone], tm[lone], s[i - 1][lone]), (tm[lone], t[i][lone], s_m[lone])]
+        lo_t, hi_t, s_lo = (np.concatenate(x) for x in zip(*brackets))
+        crossings = self._roots(lo_t, hi_t, s_lo, geom, limits)
+        return Report(worst, evaluations, sorted({float(x) for x in crossings}))
 
-    def _refine(self, candidates, geom, limits):
-        """Golden-section search on every candidate bracket at once: [(t_min, margin_min)]."""
-        if not candidates:
-            return [], 0
-        keys = [c[0] for c in candidates]
-        legs = np.array([0 if c[1] is None else c[1] for c in candidates])
-        a = np.array([c[2] for c in candidates], dtype=float)
-        b = np.array([c[3] for c in candidates], dtype=float)
+    def _refine(self, code, a, b, geom, limits):
+        """Golden-section search on every candidate bracket [a, b] at once: (t_min, value_min) arrays.
+
+        ``code`` names each candidate's series (``_SERIES``); the series of sign -1 (s's maxima)
+        is searched, and returned, negated.
+        """
+        if not len(code):
+            return np.zeros(0), np.zeros(0)
 
         def f(tt):
-            mm = kin.margins(self.poses_at(tt), geom, limits)
             out = np.empty(len(tt))
-            for key in set(keys):
-                sel = np.array([k == key for k in keys])
-                v = mm[key]
-                out[sel] = v[sel] if key == "singularity" else v[sel, legs[sel]]
+            for p in range(0, len(tt), PIECE):  # bounded memory however many candidates
+                q = slice(p, p + PIECE)
+                v = _series_values(kin.margins(self.poses_at(tt[q]), geom, limits))
+                out[q] = v[np.arange(len(v)), code[q]]
             return out
 
         x1, x2 = b - _GOLDEN * (b - a), a + _GOLDEN * (b - a)
@@ -217,21 +337,44 @@ class PathTask:
             better = np.minimum(f1, f2) < best_v
             best_t = np.where(better, np.where(f1 < f2, x1, x2), best_t)
             best_v = np.minimum(best_v, np.minimum(f1, f2))
-        return list(zip(best_t, best_v)), len(candidates) * (self.refine_iterations + 2)
+        return best_t, best_v
 
-    def _sign_changes(self, t, s, geom, limits):
-        """Times where s changes sign between samples, each refined by bisection to 1e-9 s."""
-        k = np.flatnonzero(np.sign(s[1:]) * np.sign(s[:-1]) < 0)
-        if not len(k):
-            return []
-        a, b = t[k].copy(), t[k + 1].copy()
-        sa = s[k].copy()
+    def _roots(self, a, b, sa, geom, limits):
+        """The zero of s in each bracket [a, b] (s of sign sa at a, of the other sign at b), by bisection to 1 ns."""
+        if not len(a):
+            return np.zeros(0)
+        a, b = a.astype(float), b.astype(float)
         for _ in range(int(math.ceil(math.log2(self.sample_period / 1e-9)))):
             mid = 0.5 * (a + b)
             sm = kin.margins(self.poses_at(mid), geom, limits)["singularity"] + limits.s_min
             same = np.sign(sm) == np.sign(sa)
             a, b = np.where(same, mid, a), np.where(same, b, mid)
         return 0.5 * (a + b)
+
+
+# The sampled series of a path's certificate: each margin of kin.margins per leg, s, and s once more
+# (sign -1) for its maxima, which can rise above zero between samples below it.
+_SERIES: list[tuple[str, int | None]] = [
+    *((key, leg) for key in kin.MARGIN_KEYS if key != "singularity" for leg in range(3)),
+    ("singularity", None),
+    ("singularity", None),
+]
+_SERIES_KEY = np.array([key for key, _ in _SERIES])
+_SERIES_SIGN = np.r_[np.ones(len(_SERIES) - 1), -1.0]
+_LIMIT_CODES = {
+    name: [c for c, (key, _) in enumerate(_SERIES[:-1]) if kin.MARGIN_KEYS[key] == name] for name in kin.LIMIT_NAMES
+}
+
+
+def _series_values(m: dict[str, np.ndarray]) -> np.ndarray:
+    """The margins of ``kin.margins`` at n poses as the columns of _SERIES, each signed: (n, len(_SERIES))."""
+    cols = [m[key] if leg is None else m[key][:, leg] for key, leg in _SERIES]
+    return np.stack(cols, axis=1) * _SERIES_SIGN
+
+
+def _earliest_worst(first: Report, then: Report) -> Report:
+    """The worst of two pieces' samples per limit, the earlier piece's on a tie (as one argmin would)."""
+    return Report({k: then.worst[k] if then.worst[k].margin < w.margin else w for k, w in first.worst.items()})
 
 
 def _local_minima(v: np.ndarray) -> np.ndarray:
@@ -286,4 +429,16 @@ def task_from_description(d: dict) -> Task:
     raise ValueError(f"unknown task kind {kind!r}")
 
 
-__all__ = ["Task", "BoxTask", "PoseTask", "PathTask", "UnionTask", "task_from_description", "SAMPLE_PERIOD"]
+__all__ = [
+    "Task",
+    "BoxTask",
+    "PoseTask",
+    "PathTask",
+    "UnionTask",
+    "task_from_description",
+    "sample_times",
+    "SAMPLE_PERIOD",
+    "POSITION_STEP",
+    "ANGLE_STEP",
+    "MAX_PATH_SAMPLES",
+]

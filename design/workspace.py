@@ -220,9 +220,12 @@ def check_box(
     return Report({name: worst[name] for name in kin.LIMIT_NAMES}, evaluations)
 
 
-def worst_over_poses(mu: np.ndarray, geom: Geometry, limits: ReachLimits = ReachLimits(), times=None) -> Report:
-    """The worst margin per limit over given poses (n, 6), with the leg and (optionally) the time."""
-    m = kin.margins(mu, geom, limits)
+def worst_over_poses(
+    mu: np.ndarray, geom: Geometry, limits: ReachLimits = ReachLimits(), times=None, margins=None
+) -> Report:
+    """The worst margin per limit over given poses (n, 6), with the leg and (optionally) the time;
+    ``margins``: their ``kin.margins``, when the caller has them already."""
+    m = kin.margins(mu, geom, limits) if margins is None else margins
     worst = {}
     for name, a in kin.per_leg_worst(m).items():
         k, leg = np.unravel_index(np.argmin(a), a.shape)

@@ -44,11 +44,16 @@ class TaskSamples:
 
     @staticmethod
     def from_path(path: ReferencePath, Ts: float = TS) -> TaskSamples:
-        """Samples of a path (rprs.dynamics.paths) at the control period, from its analytic derivatives."""
-        n = int(round(path.duration / Ts)) + 1
-        t = np.arange(n) * Ts
-        mu, dmu, ddmu = path(t)
-        return TaskSamples(t, mu, dmu, ddmu)
+        """Samples of a path (rprs.dynamics.paths) at the control period, from its analytic derivatives.
+
+        A path's ``knots`` (s), where its acceleration may jump (the polygon's blends), are
+        samples too: with both one-sided limits, from ``path.at(t, side)``, where the path
+        offers them and they differ (a knot at an end of the task keeps the side within it),
+        so that no sample has an acceleration that no instant of the motion has. A path
+        without ``at`` (a C2 trajectory, whose knots are its own samples) gives one sample there.
+        ``path_chunks`` gives the same samples a piece at a time.
+        """
+        return TaskSamples.concatenate(list(path_chunks(path, Ts)))
 
     @staticmethod
     def from_poses(table: np.ndarray, Ts: float = TS) -> TaskSamples:
@@ -89,31 +94,74 @@ def check_pose_table(table: np.ndarray, Ts: float = TS) -> np.ndarray:
     return table
 
 
+def path_chunks(path: ReferencePath, Ts: float = TS, chunk: int = CHUNK) -> Iterator[TaskSamples]:
+    """The samples of ``TaskSamples.from_path``, at most about ``chunk`` control periods at a time, in order.
+
+    Memory stays bounded however long the path; more than MAX_SAMPLES is a ValueError, raised at once.
+    """
+    n = math.floor(path.duration / Ts + 1e-9) + 1  # the grid; a path's end off it is a knot (below)
+    if n > MAX_SAMPLES:
+        raise ValueError(
+            f"the task spans {path.duration:g} s, {n:.3g} samples at {Ts * 1e3:g} ms; efforts are taken over at most "
+            f"{MAX_SAMPLES:.0e} samples (about {int(MAX_SAMPLES * TS / 86400)} days at 1 ms), as simulate runs "
+            "at most that many steps"
+        )
+    end = max(float(path.duration), (n - 1) * Ts)
+    knots = np.asarray(getattr(path, "knots", ()), dtype=float).ravel()
+    knots = np.unique(knots[(knots >= 0.0) & (knots <= end)])
+
+    def pieces():
+        for a in range(0, n, chunk):
+            b = min(a + chunk, n)
+            hi = b * Ts if b < n else math.inf
+            yield _sampled(path, np.arange(a, b) * Ts, knots[(knots >= a * Ts) & (knots < hi)], end)
+
+    return pieces()
+
+
+def _sampled(path, t: np.ndarray, knots: np.ndarray, end: float) -> TaskSamples:
+    """The path at the times t and, with both one-sided limits where it offers them, at the knots among them."""
+    mu, dmu, ddmu = path(t)
+    if not len(knots):
+        return TaskSamples(t, mu, dmu, ddmu)
+    at = getattr(path, "at", None)
+    if at is None:
+        parts = [(knots, *path(knots))]
+    else:
+        before, after = knots[knots > 0.0], knots[knots < end]
+        left, right = at(before, -1), at(after, +1)
+        # One sample where the two sides agree (the acceleration does not jump there).
+        same = np.zeros(len(before), dtype=bool)
+        both = np.isin(before, after)
+        k = np.searchsorted(after, before[both])
+        same[both] = np.all([np.all(x[both] == y[k], axis=-1) for x, y in zip(left, right)], axis=0)
+        parts = [(before[~same], *(x[~same] for x in left)), (after, *right)]
+    on_knot = np.isin(t, knots)  # a grid sample at a knot is replaced by the knot's own samples
+    parts.insert(0, (t[~on_knot], mu[~on_knot], dmu[~on_knot], ddmu[~on_knot]))
+    tt = np.concatenate([p[0] for p in parts])
+    order = np.argsort(tt, kind="stable")  # at a knot, the limit from before comes first
+    return TaskSamples(tt[order], *(np.concatenate([p[k] for p in parts])[order] for k in (1, 2, 3)))
+
+
 def pose_chunks(table: np.ndarray, Ts: float = TS, chunk: int = CHUNK) -> Iterator[TaskSamples]:
     """The samples of a pose table (``paths.read_poses``), at most about ``chunk`` at a time, in order of time.
 
-    With a T column: a natural cubic spline through the poses, at every multiple of Ts from the
-    first time and at each pose's own time, so that every pose of the file is a sample whatever
-    the spacing of the times; without one, each pose held still (rates and accelerations zero,
-    t = 0). Memory stays bounded however long the task; more than MAX_SAMPLES is a ValueError.
+    With a T column the table is a trajectory (``rprs.dynamics.trajectory``: its C2 interpolant, at
+    rest at both ends, with time from 0 at its first pose), sampled as ``path_chunks`` samples a path:
+    at every control period and at each pose's own time, so that every pose of the file is a sample
+    whatever the spacing of the times. Without one, each pose is held still (rates and accelerations
+    zero, t = 0). Memory stays bounded however long the task. A table that is no task (more than
+    MAX_SAMPLES, times that do not rise, a span under two control periods) is a ValueError, raised at once.
     """
     table = check_pose_table(table, Ts)
-    if table.shape[1] == 6:
-        for a in range(0, len(table), chunk):
-            mu = table[a : a + chunk]
-            yield TaskSamples(np.zeros(len(mu)), mu, np.zeros_like(mu), np.zeros_like(mu))
-        return
-    from scipy.interpolate import CubicSpline
+    if table.shape[1] == 7:
+        from .trajectory import Trajectory
 
-    T, poses = table[:, 0], table[:, 1:]
-    spline = CubicSpline(T, poses, axis=0, bc_type="natural")
-    n = math.floor((T[-1] - T[0]) / Ts + 1e-9) + 1
-    for a in range(0, n, chunk):
-        b = min(a + chunk, n)
-        lo, hi = T[0] + a * Ts, (T[0] + b * Ts if b < n else math.inf)
-        knots = T[np.searchsorted(T, lo) : np.searchsorted(T, hi)]
-        t = np.union1d(T[0] + np.arange(a, b) * Ts, knots)
-        yield TaskSamples(t, spline(t), spline(t, 1), spline(t, 2))
+        return path_chunks(Trajectory.from_samples(table[:, 0], table[:, 1:], name="poses"), Ts, chunk)
+    return (
+        TaskSamples(np.zeros(len(mu)), mu, np.zeros_like(mu), np.zeros_like(mu))
+        for mu in (table[a : a + chunk] for a in range(0, len(table), chunk))
+    )
 
 
 @dataclass
@@ -127,6 +175,13 @@ class Efforts:
     peak_time: np.ndarray
     rms: np.ndarray
     rho: np.ndarray | None = None
+
+    @property
+    def series(self) -> np.ndarray:
+        """rho (D, N, 6), as ``efforts(..., keep=True)`` keeps it; ValueError for efforts taken without it."""
+        if self.rho is None:
+            raise ValueError("these efforts were taken without their series; take them with keep=True")
+        return self.rho
 
     @property
     def peak_torque(self) -> np.ndarray:
@@ -219,4 +274,14 @@ def efforts(
     return Efforts(peak, peak_t, np.sqrt(sq / N), rho_all)
 
 
-__all__ = ["TaskSamples", "Efforts", "efforts", "pose_chunks", "check_pose_table", "TS", "CHUNK", "MAX_SAMPLES"]
+__all__ = [
+    "TaskSamples",
+    "Efforts",
+    "efforts",
+    "path_chunks",
+    "pose_chunks",
+    "check_pose_table",
+    "TS",
+    "CHUNK",
+    "MAX_SAMPLES",
+]

@@ -10,6 +10,7 @@ import math
 import re
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -84,10 +85,20 @@ class Circle:
 A2, A3, SEGMENT = 4.8e-4, 1.28e-5, 25.0
 
 
-def _cubic(tau):
-    """c, c', c'' of the rising cubic, held flat outside [0, 25 s]."""
+def _cubic(tau, side: int = 0):
+    """c, c', c'' of the rising cubic, held flat outside [0, 25 s].
+
+    c'' jumps at tau = 0 and 25 s: ``side`` -1 takes its limit from before tau, +1 from after,
+    0 the flat value at the ends themselves (c and c' are continuous, so only c'' differs).
+    """
+    tau = np.asarray(tau, dtype=float)
+    if side > 0:
+        inside = (tau >= 0) & (tau < SEGMENT)
+    elif side < 0:
+        inside = (tau > 0) & (tau <= SEGMENT)
+    else:
+        inside = (tau > 0) & (tau < SEGMENT)
     tau = np.clip(tau, 0.0, SEGMENT)
-    inside = (tau > 0) & (tau < SEGMENT)
     c = A2 * tau**2 - A3 * tau**3
     dc = np.where(inside, 2 * A2 * tau - 3 * A3 * tau**2, 0.0)
     ddc = np.where(inside, 2 * A2 - 6 * A3 * tau, 0.0)
@@ -100,6 +111,9 @@ class Polygon:
 
     y rises on 0-25 s, x rises on 25-50 s, y falls on 50-75 s, x falls on 75-100 s; z
     rises 0.05 -> 0.15 m on 25-50 s and falls on 75-100 s; then holds.
+
+    The acceleration jumps at the blends' ends, ``knots`` (0, 25, 50, 75 and 100 s, those
+    within the duration); ``at(t, side)`` gives its one-sided limits there.
     """
 
     duration: float = 120.0
@@ -110,11 +124,23 @@ class Polygon:
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"polygon: duration must be positive, got {self.duration}")
 
+    @property
+    def knots(self) -> np.ndarray:
+        """Times (s) within the duration where the acceleration jumps: every blend's start and end."""
+        k = SEGMENT * np.arange(5.0)
+        return k[k <= self.duration]
+
     def __call__(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.at(t)
+
+    def at(self, t, side: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(mu, dmu, ddmu) at times t (s). At a knot the acceleration jumps: side -1 takes its limit
+        from before the knot, +1 from after it; 0 (``path(t)``) takes zero there, which neither side
+        has (the efforts take both sides: ``effort.TaskSamples.from_path``)."""
         t = np.asarray(t, dtype=float)
 
         def seg(t0):
-            return _cubic(t - t0)
+            return _cubic(t - t0, side)
 
         up_y, up_x, down_y, down_x = seg(0.0), seg(25.0), seg(50.0), seg(75.0)
         mu = np.zeros(t.shape + (6,))
@@ -165,15 +191,21 @@ class Sampled:
         return Sampled(m, np.zeros_like(m), np.zeros_like(m), Ts, "constant")
 
 
-def path(
-    name: str, omega: float = 0.1, orientation_scale: float = 1.0, duration: float | None = None
-) -> Circle | Polygon:
-    """The named path of SPEC section 6; omega (rad/s) and the orientation scale shape the circle only."""
+def path(name: str, omega: float = 0.1, orientation_scale: float = 1.0, duration: float | None = None) -> ReferencePath:
+    """The named path of SPEC section 6, or the trajectory of a file (``trajectory.read_trajectory``).
+
+    omega (rad/s) and the orientation scale shape the circle only; ``duration`` (s) sets the
+    circle's or the polygon's. Any name other than circle and polygon is a trajectory file's.
+    """
     if name == "circle":
         return Circle(omega, orientation_scale) if duration is None else Circle(omega, orientation_scale, duration)
     if name == "polygon":
         return Polygon() if duration is None else Polygon(duration)
-    raise ValueError(f"unknown path {name!r}; choose circle or polygon")
+    if name.endswith((".csv", ".parquet", ".pq")) or "/" in name:
+        from .trajectory import read_trajectory
+
+        return read_trajectory(name)
+    raise ValueError(f"unknown path {name!r}; choose circle or polygon, or give a trajectory file (.csv)")
 
 
 def from_description(d: dict) -> Circle | Polygon:
@@ -303,6 +335,41 @@ def check_times(T) -> None:
         )
 
 
+# Rows formatted per call of format_rows by write_table: a few MB of text, whatever the table's length.
+ROWS_PER_BLOCK = 10_000
+
+
+def write_table(path, columns, data) -> Path:
+    """Write a CSV file: a header row naming ``columns``, then ``data`` (N, len(columns)), atomically.
+
+    What ``read_table`` reads back bit for bit (``numtext.format_rows``: 16 or 17 digits, NaN as
+    an empty cell). The file appears whole or not at all (``rprs.files.staged``). Returns the path.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from rprs.files import staged
+
+    from .numtext import format_rows
+
+    data = np.asarray(data, dtype=float)
+    columns = [str(c) for c in columns]
+    if data.ndim != 2 or data.shape[1] != len(columns):
+        raise ValueError(f"{len(columns)} column names for a table of shape {data.shape}")
+    starts = range(0, len(data), ROWS_PER_BLOCK)
+    with staged(path) as tmp, open(tmp, "w", encoding="utf-8", newline="\n") as f:
+        f.write(",".join(columns) + "\n")
+        if len(starts) < 2:
+            f.write(format_rows(data))
+            return Path(path)
+        # numpy formats with the GIL released: two blocks at a time on two threads, written in order
+        with ThreadPoolExecutor(2) as pool:
+            for k in range(0, len(starts), 2):
+                blocks = [data[a : a + ROWS_PER_BLOCK] for a in starts[k : k + 2]]
+                for text in pool.map(format_rows, blocks):
+                    f.write(text)
+    return Path(path)
+
+
 def _is_number(text: str) -> bool:
     try:
         float(text)
@@ -320,6 +387,7 @@ __all__ = [
     "from_description",
     "read_poses",
     "read_table",
+    "write_table",
     "check_times",
     "POSE_COLUMNS",
 ]

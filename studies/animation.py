@@ -1,6 +1,7 @@
 """A picture of the robot: the 3-RPRS following a path, rendered to a GIF.
 
-    python -m studies.animation [--out results] [--quick] [--path polygon|circle] [--renderer auto|mujoco|matplotlib]
+    python -m studies.animation [--out results] [--quick] [--path polygon|circle | --trajectory FILE]
+                                [--renderer auto|mujoco|matplotlib]
 
 The closed-loop run (the CasADi plant, PC, design vp) is replayed in MuJoCo's offscreen
 renderer (EGL by default, or whatever MUJOCO_GL names), each frame assembled from the
@@ -20,6 +21,7 @@ import numpy as np
 from rprs.control import Disturbances, path, simulate
 from rprs.dynamics import kinematics as kin
 from rprs.dynamics.params import DESIGNS
+from rprs.dynamics.paths import ReferencePath
 from rprs.files import atomic_write
 
 from ._io import pyplot, run_study, save_figure
@@ -92,12 +94,20 @@ def render(geom, poses, renderer: str = "auto"):
         return stick_frames(geom, poses), "matplotlib stick figure"
 
 
-def main(out_dir="results", budget="full", path_name="polygon", renderer="auto") -> list[Path]:
+def main(out_dir="results", budget="full", path_name="polygon", renderer="auto", trajectory=None) -> list[Path]:
+    """``trajectory``: a trajectory file (or a ``Trajectory``) to follow in place of the named path."""
     from PIL import Image
+
+    from rprs.dynamics.trajectory import Trajectory, read_trajectory
 
     out = Path(out_dir)
     geom = DESIGNS["vp"]
-    P = path(path_name, 0.1, 0.2 if path_name == "circle" else 1.0)
+    P: ReferencePath
+    if trajectory is not None:
+        P = trajectory if isinstance(trajectory, Trajectory) else read_trajectory(trajectory)
+        path_name = P.name
+    else:
+        P = path(path_name, 0.1, 0.2 if path_name == "circle" else 1.0)
     duration = 10.0 if budget == "quick" else P.duration
     run = simulate(P, "pc", geom, duration=duration, disturbances=Disturbances.off())
     assert run.mu is not None and run.t is not None  # kept in memory: the run is not streamed
@@ -121,8 +131,27 @@ def main(out_dir="results", budget="full", path_name="polygon", renderer="auto")
     return [gif, png]
 
 
+def _trajectory(text: str):
+    """--trajectory FILE, read when the arguments are (a bad file is a bad argument: exit 2, row and column named)."""
+    import argparse
+
+    from rprs.dynamics.trajectory import read_trajectory
+
+    try:
+        return read_trajectory(text)
+    except (OSError, ValueError) as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def _options(ap):
-    ap.add_argument("--path", dest="path_name", choices=["polygon", "circle"], default="polygon")
+    w = ap.add_mutually_exclusive_group()
+    w.add_argument("--path", dest="path_name", choices=["polygon", "circle"], default="polygon")
+    w.add_argument(
+        "--trajectory",
+        type=_trajectory,
+        metavar="FILE",
+        help="follow a trajectory file (t, X Y Z in m, ALPHA BETA GAMMA in deg) in place of a path",
+    )
     ap.add_argument(
         "--renderer",
         choices=RENDERERS,

@@ -4,7 +4,7 @@
 
 1. The frontier: the smallest certified design (r + l + d_max, and each of r, l, d_max)
    against the circle's orientation scale k, from 0 up to the largest k that admits a
-   design within eq. 32 (``max_orientation_scale``, bisection to 0.005).
+   design within eq. 32 (``max_orientation_scale``, bisection to 0.001, SPEC section 7).
 2. One design certified for both the polygon and the circle at k = UNION_SCALE, sized by
    the GA over the union of their poses; its design file is written beside the tables.
 3. Table 4 rerun on that design and on paper-W3, on the same two paths: CTC, PCWO and PC,
@@ -51,7 +51,7 @@ UNION_SCALE = 0.2  # the circle of the union design: SPEC's validation circle (s
 AMPLITUDES_DEG = (22.5, 15.0, 45.0)  # alpha, beta, gamma of eq. 33 at scale 1
 PLANTS = ("casadi", "mujoco")
 BUDGETS = {  # GA population and generation cap, bisection tolerance, frontier scales, run length (None: whole path)
-    "full": {"pop": 50, "generations": 300, "tol": 0.005, "step": 0.05, "duration": None},
+    "full": {"pop": 50, "generations": 300, "tol": 0.001, "step": 0.05, "duration": None},
     "quick": {"pop": 30, "generations": 80, "tol": 0.02, "step": None, "duration": 10.0},
 }
 # A limit "binds" at a design when its certified margin is below this share of the unit the GA compares it in.

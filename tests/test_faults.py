@@ -118,6 +118,8 @@ def test_the_command_line_exits_130_on_sigterm(tmp_path):
             "circle",
             "--controller",
             "pc",
+            "--duration",
+            "2000",  # tens of seconds: still running when the signal comes, however fast the machine
             "--out",
             str(tmp_path),
         ],

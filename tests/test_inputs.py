@@ -123,18 +123,21 @@ def test_an_orientation_file_with_a_byte_order_mark_is_read(tmp_path):
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.floats(1e-6, 0.01), min_size=1, max_size=30), st.integers(0, 2**32 - 1))
 def test_every_pose_of_a_timed_file_is_a_sample_whatever_its_times(gaps, seed):
-    T = np.r_[0.0, np.cumsum(gaps)] + 3.0
+    # The last gap makes the span at least two control periods, which a trajectory needs.
+    T = np.r_[0.0, np.cumsum(gaps), sum(gaps) + 2 * TS] + 3.0
     poses = np.random.default_rng(seed).uniform(-0.1, 0.1, (len(T), 6))
     s = TaskSamples.from_poses(np.c_[T, poses])
     assert np.all(np.diff(s.t) > 0)
-    k = np.searchsorted(s.t, T)
-    assert np.array_equal(s.t[k], T)  # each pose's own time is a sample
-    assert np.allclose(s.mu[k], poses, rtol=0, atol=1e-12)  # and there the spline is the pose
+    own = T - T[0]  # path time runs from the first pose
+    k = np.searchsorted(s.t, own)
+    assert np.array_equal(s.t[k], own)  # each pose's own time is a sample
+    assert np.allclose(s.mu[k], poses, rtol=0, atol=1e-12)  # and there the interpolant is the pose
 
 
 def test_effort_judges_every_pose_of_a_timed_file_however_close_its_times(tmp_path):
     # Half a millisecond apart: resampled at 1 ms, the second pose, out of reach, was dropped.
-    f = _csv(tmp_path, "fast.csv", "T,X,Y,Z,ALPHA,BETA,GAMMA\n0,0,0,0.2,0,0,0\n0.0005,5,5,5,0,0,0\n")
+    rows = "0,0,0,0.2,0,0,0\n0.0005,5,5,5,0,0,0\n0.003,0,0,0.2,0,0,0\n"
+    f = _csv(tmp_path, "fast.csv", "T,X,Y,Z,ALPHA,BETA,GAMMA\n" + rows)
     r = rprs("effort", "--poses", f, "--json")
     assert r.returncode == 1
     out = strict_json(r.stdout)
@@ -144,12 +147,20 @@ def test_effort_judges_every_pose_of_a_timed_file_however_close_its_times(tmp_pa
     assert rprs("reach", "--poses", f).returncode == 1  # reach says the same of the same file
 
 
+def test_effort_on_a_timed_file_shorter_than_two_control_periods_is_refused(tmp_path):
+    # It was judged by one sample, and called feasible for a second pose at (5, 5, 5) m.
+    f = _csv(tmp_path, "short.csv", "T,X,Y,Z,ALPHA,BETA,GAMMA\n0,0,0,0.2,0,0,0\n0.0005,5,5,5,0,0,0\n")
+    r = rprs("effort", "--poses", f, "--design", "vp", "--json")
+    assert r.returncode == 2 and len(errors(r)) == 1
+    assert "column t" in errors(r)[0] and "two control periods" in errors(r)[0]
+
+
 def test_effort_on_a_short_timed_file_is_timed(tmp_path):
-    f = _csv(tmp_path, "short.csv", "T,X,Y,Z,ALPHA,BETA,GAMMA\n0,0,0,0.2,0,0,0\n0.0005,0.00001,0,0.2,0,0,0\n")
+    f = _csv(tmp_path, "short.csv", "T,X,Y,Z,ALPHA,BETA,GAMMA\n0,0,0,0.2,0,0,0\n0.0025,0.00001,0,0.2,0,0,0\n")
     r = rprs("effort", "--poses", f, "--design", "vp", "--json")
     assert r.returncode == 0, r.stderr
     out = strict_json(r.stdout)
-    assert out["samples"] == 2 and out["sample_period_s"] == TS
+    assert out["samples"] == 4 and out["sample_period_s"] == TS  # 0, 1, 2 ms and the pose at 2.5 ms
     assert None not in out["peak_time"] and "peak_time_null_reason" not in out
 
 
@@ -211,10 +222,10 @@ def test_efforts_taken_piece_by_piece_are_those_of_one_call():
 
 
 def test_optimize_with_effort_bounds_on_a_pose_file_exits_2(tmp_path):
-    f = _csv(tmp_path, "timed.csv", "T,X,Y,Z,ALPHA,BETA,GAMMA\n0,0,0,0.2,0,0,0\n1,0.01,0,0.2,0,0,0\n")
+    f = _csv(tmp_path, "still.csv", f"{HEADER}\n0,0,0.2,0,0,0\n0.01,0,0.2,0,0,0\n")
     for flags in (("--max-torque", "5"), ("--objectives", "size,force")):
         r = rprs("optimize", "--poses", f, *flags, "--quiet")
-        assert r.returncode == 2 and len(errors(r)) == 1 and "need a path (--path)" in r.stderr, r.stderr
+        assert r.returncode == 2 and len(errors(r)) == 1 and "need a task in time" in r.stderr, r.stderr
 
 
 def test_an_effort_bound_out_of_reach_is_what_binds_and_is_named():

@@ -45,7 +45,7 @@ def _energy_inverse_dynamics(geom, path, t, h=1e-4, e=1e-6):
 def test_efforts_equal_an_inverse_dynamics_from_the_energies(path):
     times = np.array([3.3, 12.7, 30.1]) if path.name == "circle" else np.array([12.5, 37.5, 62.5])
     mu, dmu, ddmu = path(times)
-    kept = efforts(TaskSamples(times, mu, dmu, ddmu), VP, keep=True).rho
+    kept = efforts(TaskSamples(times, mu, dmu, ddmu), VP, keep=True).series
     assert kept is not None  # keep=True keeps rho
     got = kept[0]
     for k, t in enumerate(times):
@@ -56,7 +56,7 @@ def test_efforts_equal_an_inverse_dynamics_from_the_energies(path):
 def test_a_constant_pose_needs_exactly_the_weight_through_the_joints():
     mu = np.array([0.02, -0.01, 0.15, 0.1, -0.05, 0.2])
     s = TaskSamples(np.zeros(3), np.tile(mu, (3, 1)), np.zeros((3, 6)), np.zeros((3, 6)))
-    kept = efforts(s, VP, keep=True).rho
+    kept = efforts(s, VP, keep=True).series
     assert kept is not None  # keep=True keeps rho
     rho = kept[0]
     m = model(VP, compiled=False)
@@ -237,4 +237,4 @@ def test_the_command_line_front(tmp_path):
     efforts = strict_json((tmp_path / "design_00.json").read_text())["certified_for"]["efforts"]
     assert efforts["max_torque_Nm"] == 5.0 and efforts["payload_kg"] == 0.5 and out["efforts"] == efforts
     r = rprs("optimize", "--workspace", "W1", "--objectives", "size,torque")
-    assert r.returncode == 2 and "--path or --poses" in r.stderr
+    assert r.returncode == 2 and "--path, --trajectory or --poses" in r.stderr

@@ -112,7 +112,9 @@ def test_the_path_certificate_catches_a_crossing_between_samples():
     assert s.min() > 0.05  # every sample is fine ...
     report = task.certify(VP)
     assert not report.feasible and report.worst["singularity"].margin < -0.05  # ... but not the path
-    assert len(report.crossings) == 1 and abs(report.crossings[0] - 0.505) < 0.002
+    assert len(report.crossings) == 2  # out across the singular circle and back, both between two samples
+    out, back = report.crossings
+    assert 0.503 < out < 0.505 < back < 0.507 and abs(out + back - 2 * 0.505) < 1e-6  # the dip is symmetric
     t_worst = report.worst["singularity"].time
     assert t_worst is not None and abs(t_worst - 0.505) < 1e-4
 

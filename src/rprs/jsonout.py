@@ -24,6 +24,17 @@ def _clean(obj, found: list):
         return strict(obj)
     if isinstance(obj, (list, tuple)):
         return [_clean(v, found) for v in obj]
+    if isinstance(obj, np.ndarray) and obj.dtype.kind in "biuf":
+        # A whole array at once (a joint log's poses: 10^6 numbers), not number by number.
+        bad = ~np.isfinite(obj) if obj.dtype.kind == "f" else np.zeros(obj.shape, dtype=bool)
+        if not bad.any():
+            return obj.tolist()
+        found += [
+            k for k, hit in (("nan", np.isnan(obj)), ("+inf", obj == np.inf), ("-inf", obj == -np.inf)) if hit.any()
+        ]
+        cells = obj.astype(object)
+        cells[bad] = None
+        return cells.tolist()
     if isinstance(obj, np.ndarray):
         return _clean(obj.tolist(), found)
     if isinstance(obj, (bool, np.bool_)):

@@ -27,7 +27,7 @@ exit_on_interrupt_hook()
 
 from . import _common as c  # noqa: E402
 
-COMMANDS = ("ik", "fk", "reach", "model", "effort", "optimize", "simulate", "export", "export-controller")
+COMMANDS = ("ik", "fk", "reach", "model", "effort", "optimize", "simulate", "export", "export-controller", "retime")
 
 
 def build_parser():
@@ -35,12 +35,12 @@ def build_parser():
 
     from rprs import __version__
 
-    from . import controller, dynamics, export, kinematics, optimize, simulate
+    from . import controller, dynamics, export, kinematics, optimize, retime, simulate
 
     parser = c.Parser(prog="rprs", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"rprs {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=c.Parser, metavar="COMMAND")
-    for module in (kinematics, dynamics, optimize, simulate, export, controller):
+    for module in (kinematics, dynamics, optimize, simulate, export, controller, retime):
         module.add(sub)
     for p in sub.choices.values():
         p.add_argument("--json", action="store_true", help="print one strict JSON object, SI units (m, rad)")

@@ -252,11 +252,19 @@ PAYLOAD_HELP = "point mass at P, kg (default: the design file's inertia.payload,
 # ----------------------------------------------------------------------------- tasks
 
 
+TRAJECTORY_HELP = (
+    "a trajectory file (CSV, or .parquet): a header naming t and X Y Z ALPHA BETA GAMMA (s, m, deg), "
+    "optionally velocities dX..dGAMMA and accelerations ddX..ddGAMMA; followed through a C2 interpolant, "
+    "at rest at both ends (see docs/cli.md)"
+)
+
+
 def add_path(p, required: bool = False, multiple: bool = False) -> None:
-    p.add_argument(
+    w = p.add_mutually_exclusive_group(required=required)
+    w.add_argument("--trajectory", metavar="FILE", help=TRAJECTORY_HELP)
+    w.add_argument(
         "--path",
         choices=["circle", "polygon"],
-        required=required,
         action="append" if multiple else "store",
         help="SPEC's paths: the circle of eq. 33 (100 s) or the polygon of eqs. 34-37 (120 s)"
         + ("; give it twice for a design that follows both" if multiple else ""),
@@ -274,10 +282,35 @@ def circle_options(args) -> None:
     paths = args.path if isinstance(args.path, list) else [args.path]
     if "circle" not in paths and (args.omega is not None or args.orientation_scale is not None):
         flag = "--omega" if args.omega is not None else "--orientation-scale"
-        raise UsageError(
-            f"{flag} shapes the circle only; it has no effect "
-            f"{'on the polygon' if 'polygon' in paths else 'without --path circle'}"
-        )
+        where = "on the polygon" if "polygon" in paths else "on a trajectory file" if trajectory_file(args) else ""
+        raise UsageError(f"{flag} shapes the circle only; it has no effect {where or 'without --path circle'}")
+
+
+def trajectory_file(args) -> str | None:
+    """The file of --trajectory, or None."""
+    return getattr(args, "trajectory", None)
+
+
+def read_trajectory(path, flag: str = "--trajectory"):
+    """The Trajectory of a file (rprs.dynamics.trajectory), or a UsageError naming the flag, row and column."""
+    from rprs.dynamics.trajectory import read_trajectory as read
+
+    try:
+        return read(path)
+    except FileNotFoundError:
+        raise UsageError(f"{flag} {path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise UsageError(f"{flag} {path}: cannot read it ({e})") from None
+    except ValueError as e:
+        raise UsageError(f"{flag} {e}") from None
+
+
+def reference_path(args, duration=None):
+    """The path a command follows: --trajectory FILE, else the --path named (with --omega, --orientation-scale)."""
+    circle_options(args)
+    if trajectory_file(args) is not None:
+        return read_trajectory(args.trajectory)
+    return make_path(args.path, args, duration)
 
 
 def make_path(name: str, args, duration=None):
@@ -304,11 +337,12 @@ def add_task(p, what: str) -> None:
         action="append",
         help=f"{what} along SPEC's circle (eq. 33) or polygon (eqs. 34-37), continuously; give it twice for both",
     )
+    w.add_argument("--trajectory", metavar="FILE", help=f"{what} along " + TRAJECTORY_HELP)
     w.add_argument(
         "--poses",
         metavar="FILE",
         help="a CSV of full poses, X Y Z in m and ALPHA BETA GAMMA in deg, one row per pose, the columns "
-        "named in a header row (any order)",
+        "named in a header row (any order); a file with a time column T is a trajectory (as --trajectory)",
     )
     p.add_argument("--omega", type=positive, help="circle frequency, rad/s as in eq. 33 (default 0.1)")
     p.add_argument(
@@ -337,20 +371,34 @@ def box(args):
     return workspace(args.workspace)
 
 
-def task(args, orientations=None):
-    """The task of --workspace/--box (with orientations), --path (once or twice) or --poses."""
+def task(args, orientations=None, timed_poses: str | None = None):
+    """The task of --workspace/--box (with orientations), --path (once or twice), --trajectory or --poses.
+
+    ``timed_poses``: when given, a pose file with a time column T is refused with this message
+    (a UsageError), for a command that would otherwise size it as a list of still poses.
+    """
     from rprs.design.task import BoxTask, PathTask, PoseTask, UnionTask
 
     if args.path:
         circle_options(args)
         if len(set(args.path)) != len(args.path):
             raise UsageError("--path: each path once")
-        tasks = [PathTask(make_path(name, args)) for name in args.path]
+        tasks = [usage(PathTask, make_path(name, args)) for name in args.path]  # too many samples: exit 2
         return tasks[0] if len(tasks) == 1 else UnionTask(tuple(tasks))
     if args.omega is not None or args.orientation_scale is not None:
+        if trajectory_file(args) is not None:
+            raise UsageError("--omega and --orientation-scale shape the circle; they have no effect on a trajectory")
         raise UsageError("--omega and --orientation-scale shape the circle; use them with --path circle")
+    if trajectory_file(args) is not None:
+        traj = read_trajectory(args.trajectory)
+        try:
+            return PathTask(traj)
+        except ValueError as e:  # a task that needs more samples than a certificate takes
+            raise UsageError(f"--trajectory {args.trajectory}: {e}") from None
     if args.poses is not None:
         poses = read_poses(args.poses)
+        if poses.shape[1] == 7 and timed_poses is not None:
+            raise UsageError(f"--poses {args.poses}: {timed_poses}")
         return PoseTask(poses[:, -6:], name=str(args.poses))
     return BoxTask(box(args), orientations)
 

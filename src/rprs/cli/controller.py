@@ -52,12 +52,13 @@ def add(sub) -> None:
         help="control period, s (default 0.001, the simulations' own; 'rprs simulate --controller-lib' "
         "runs at 0.001 only)",
     )
-    p.add_argument(
+    w = p.add_mutually_exclusive_group()
+    w.add_argument(
         "--path",
         choices=["circle", "polygon"],
-        default="polygon",
         help="the path of the recorded reference run (default polygon)",
     )
+    w.add_argument("--trajectory", metavar="FILE", help="record the reference run along " + c.TRAJECTORY_HELP)
     p.add_argument(
         "--steps",
         type=c.count,
@@ -91,6 +92,14 @@ def gains(args):
         raise c.UsageError(f"--gains takes {want} values for {args.controller}: {hint}; got {len(args.gains)}")
     names = ("K", "Lam", "Gamma")[:want]
     return c.usage(Gains, **dict(zip(names, args.gains)))
+
+
+def _reference(args) -> str:
+    """The recorded run's path: a name (circle, polygon) or a trajectory file, checked now (exit 2 if bad)."""
+    if args.trajectory is None:
+        return args.path or "polygon"
+    c.read_trajectory(args.trajectory)
+    return str(args.trajectory)
 
 
 def _first_missing(path: Path) -> Path | None:
@@ -144,7 +153,7 @@ def run(args) -> int:
             gains=g,
             Ts=args.ts,
             design=design,
-            path=args.path,
+            path=_reference(args),
             steps=args.steps,
         )
     except kin.ReachError as e:

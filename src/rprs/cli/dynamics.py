@@ -40,7 +40,7 @@ def add(sub) -> None:
 
     p = sub.add_parser(
         "effort",
-        help="peak and RMS actuator efforts along a path or a pose trajectory",
+        help="peak and RMS actuator efforts along a path, a trajectory file or a pose list",
         description="rho(t) = J^-T (M mu_ddot + C mu_dot + g) of the nominal plant (Table 2's "
         "inertias, or the design file's, with its payload; no friction unless asked) at the control period, "
         "from the path's analytic derivatives. Prints peak_rho and rms_rho per joint "
@@ -50,6 +50,7 @@ def add(sub) -> None:
     )
     w = p.add_mutually_exclusive_group(required=True)
     w.add_argument("--path", choices=["circle", "polygon"], help="SPEC's circle (eq. 33) or polygon (eqs. 34-37)")
+    w.add_argument("--trajectory", metavar="FILE", help=c.TRAJECTORY_HELP)
     w.add_argument(
         "--poses",
         metavar="FILE",
@@ -117,23 +118,24 @@ def _first_unreachable(samples, geom, limits):
 def effort(args) -> int:
     import numpy as np
 
-    from rprs.dynamics.effort import TS, Efforts, TaskSamples, check_pose_table, efforts, pose_chunks
+    from rprs.dynamics.effort import TS, Efforts, check_pose_table, efforts, path_chunks, pose_chunks
     from rprs.dynamics.params import Friction
 
     geom, lim = c.geometry(args), c.limits(args)
-    if args.path is not None:
-        c.circle_options(args)
-        pieces = iter([TaskSamples.from_path(c.make_path(args.path, args))])
-        what, timed = f"the {args.path}", True
+    if args.path is not None or args.trajectory is not None:
+        reference = c.reference_path(args)
+        # A piece at a time, so that memory stays bounded however long the task.
+        pieces = c.usage(path_chunks, reference)
+        what, timed = (f"the {args.path}" if args.path else f"the trajectory {args.trajectory}"), True
     else:
         if args.omega is not None or args.orientation_scale is not None:
             raise c.UsageError("--omega and --orientation-scale shape the circle; they have no effect with --poses")
         try:
             table = check_pose_table(c.read_poses(args.poses))
+            pieces = pose_chunks(table)
         except ValueError as e:
             raise c.UsageError(f"--poses {args.poses}: {e}") from None
-        # A piece at a time, so that memory stays bounded however long the file's times run.
-        pieces, what, timed = pose_chunks(table), args.poses, table.shape[1] == 7
+        what, timed = args.poses, table.shape[1] == 7
     kg = c.payload_kg(args)
     parts: list[Efforts] = []
     counts: list[int] = []
@@ -177,7 +179,7 @@ def effort(args) -> int:
         )
     lines = [
         f"efforts along {what}, {n} samples"
-        + (f" (every {TS * 1e3:g} ms and at each pose's time)" if timed and args.path is None else "")
+        + (f" (every {TS * 1e3:g} ms and at each pose's time)" if timed and args.poses is not None else "")
         + f", payload {kg:g} kg (rotary N m, prismatic N):",
         "  joint     peak |rho|     at t (s)     rms rho",
     ]

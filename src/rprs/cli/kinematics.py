@@ -201,26 +201,25 @@ def _fk_track(args, geom) -> int:
     Q = np.c_[table[:, :3] * c.DEG, table[:, 3:]]
     start = None if args.start is None else c.pose_si(args.start)
     track = fkin.fk_track(Q, geom, start=start, mode=args.mode)
-    payload = {
-        "poses": track.poses.tolist(),
+    payload = {  # arrays as they are: only --json turns them into lists (rprs.jsonout, in one step)
+        "poses": track.poses,
         "mode_changes": track.mode_changes,
         "failed": track.failed,
         "samples": len(Q),
-        "s": track.s.tolist(),
+        "s": track.s,
         "modes": [{"sample": k, "mode": m.as_dict()} for k, m in track.modes],
         "full_searches": track.full_searches,
     }
     written = None
     if args.out is not None:
-        from rprs.files import incomplete_name, write_text
+        from rprs.dynamics.paths import POSE_COLUMNS, write_table
+        from rprs.files import incomplete_name
 
-        # A failed sample has no pose: its fields are empty. A run with one never replaces a result.
+        # A failed sample has no pose (NaN): its fields are empty. A run with one never replaces a result.
         written = incomplete_name(args.out) if track.failed else args.out
-        rows = ["X,Y,Z,ALPHA,BETA,GAMMA"] + [
-            ",".join(repr(float(v)) for v in np.r_[p[:3], np.degrees(p[3:])]) if np.isfinite(p).all() else ",,,,,"
-            for p in track.poses
-        ]
-        write_text(written, "\n".join(rows) + "\n")
+        rows = np.c_[track.poses[:, :3], np.degrees(track.poses[:, 3:])]
+        rows[~np.isfinite(rows).all(axis=1)] = np.nan
+        write_table(written, POSE_COLUMNS, rows)
         payload["csv"] = str(written)
     text = [
         f"{len(Q)} samples: {len(Q) - len(track.failed)} solved, {len(track.failed)} failed, "
@@ -292,13 +291,16 @@ def report_lines(report, units=None) -> list[str]:
 def reach(args) -> int:
     import numpy as np
 
+    from rprs.design.task import PoseTask
+
     geom, lim = c.geometry(args), c.limits(args)
-    if args.orientation is not None and (args.path or args.poses):
+    if args.orientation is not None and (args.path or args.poses or args.trajectory):
         raise c.UsageError("--orientation holds over a box; a path or a pose file carries its own orientations")
     orient = None if args.orientation is None else (np.asarray(args.orientation) * c.DEG)[None, :]
     task = c.task(args, orient)
     report = task.certify(geom, lim)
-    payload = report.as_dict() | {"task": task.describe() if not args.poses else {"kind": "poses", "file": args.poses}}
+    untimed = isinstance(task, PoseTask)  # the poses themselves are the file's, not worth repeating
+    payload = report.as_dict() | {"task": {"kind": "poses", "file": args.poses} if untimed else task.describe()}
     # The limits judged by, in SI, and which of them are not SPEC's (a design file may set them).
     payload |= {"limits": lim.as_dict(), "limits_not_default": list(lim.changed())}
     line = c.limits_line(lim)

@@ -1,4 +1,4 @@
-"""rprs optimize: size r, l and d_max for a workspace, a path or a list of poses."""
+"""rprs optimize: size r, l and d_max for a workspace, a path, a trajectory or a list of poses."""
 
 from __future__ import annotations
 
@@ -7,6 +7,12 @@ import argparse
 from . import _common as c
 
 PATH_RESERVE = 0.01  # m: about the worst tracking error of CTC on SPEC's paths, on a certified design
+# A pose file with times is a trajectory: sized as still poses, its design would keep no stroke reserve and
+# ignore the motion between the poses, so optimize refuses to guess and asks which was meant.
+TIMED_POSES = (
+    "the file has a time column T, so it is a trajectory: size it with --trajectory FILE (followed in time, "
+    "with the stroke reserve and the efforts along it), or remove the T column to size for its poses held still"
+)
 MAX_TILT, MAX_YAW = 90.0, 180.0  # deg: the range in which --tilt and --yaw mean something
 
 
@@ -25,7 +31,7 @@ def _angle(limit: float, why: str):
 def add(sub) -> None:
     p = sub.add_parser(
         "optimize",
-        help="size r, l and d_max for a workspace, a path or poses (GA, certified)",
+        help="size r, l and d_max for a workspace, a path, a trajectory file or poses (GA, certified)",
         description="Minimise r + l + d_max so that every pose of the task meets every reach "
         "limit, the singularity margin included. A DEAP genetic algorithm (or scipy's "
         "differential evolution) scans a growing set of poses; the answer is "
@@ -76,8 +82,8 @@ def add(sub) -> None:
         type=c.non_negative,
         metavar="M",
         help="travel kept free at each end of the stroke for the controller's tracking error, m "
-        f"(default {PATH_RESERVE:g} for a path, which a controller will follow; 0, SPEC's limit, "
-        "for a workspace or pose list)",
+        f"(default {PATH_RESERVE:g} for a path or a trajectory, which a controller will follow; 0, SPEC's "
+        "limit, for a workspace or an untimed pose list)",
     )
     p.add_argument("--workers", type=c.count, help="processes evaluating the population (default: this process)")
     c.add_scheduler(p, "evaluate the population")
@@ -88,7 +94,9 @@ def add(sub) -> None:
         "folder for front.csv, front.png and a design file a point",
     )
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
-    e = p.add_argument_group("dynamics in the design loop (with --path; --objectives with margin also --poses)")
+    e = p.add_argument_group(
+        "dynamics in the design loop (with --path or --trajectory; --objectives with margin also --poses)"
+    )
     e.add_argument(
         "--objectives",
         metavar="LIST",
@@ -157,21 +165,15 @@ def _check(args):
     if args.workers and args.scheduler:
         raise c.UsageError("give --workers (a local process pool) or --scheduler (Dask), not both")
     box_only = args.orientations is not None or args.tilt is not None or args.yaw is not None or args.orientation
-    if box_only and (args.path or args.poses):
+    if box_only and (args.path or args.poses or args.trajectory):
         raise c.UsageError(
             "--orientation(s), --tilt and --yaw hold over a box; a path or a pose file carries its own orientations"
         )
     dyn = args.objectives or args.max_torque or args.max_force or args.payload or args.friction
-    if dyn and not (args.path or args.poses):
+    if dyn and not (args.path or args.poses or args.trajectory):
         raise c.UsageError(
-            "--objectives, --max-torque, --max-force, --payload and --friction need a task in time: --path or --poses"
-        )
-    torque_or_force = {"torque", "force"} & {n.strip() for n in (args.objectives or "").split(",")}
-    if args.poses and (args.max_torque or args.max_force or torque_or_force):
-        raise c.UsageError(
-            "--max-torque, --max-force and the torque and force objectives need a path (--path): a pose file "
-            "is sized at its poses, with no motion between them (rprs effort --poses FILE gives a design's "
-            "efforts along timed poses)"
+            "--objectives, --max-torque, --max-force, --payload and --friction need a task, not a box: --path, "
+            "--trajectory or --poses (efforts need one in time: --path or --trajectory)"
         )
     if (args.payload or args.friction) and not (args.objectives or args.max_torque or args.max_force):
         raise c.UsageError(
@@ -183,10 +185,18 @@ def run(args) -> int:
     import numpy as np
 
     from rprs.design.sizing import EQ32
+    from rprs.design.task import BoxTask, PoseTask
 
     _check(args)
     orientations = _orientation_set(args)
-    task = c.task(args, orientations)
+    task = c.task(args, orientations, timed_poses=TIMED_POSES)
+    torque_or_force = {"torque", "force"} & {n.strip() for n in (args.objectives or "").split(",")}
+    if isinstance(task, PoseTask) and (args.max_torque or args.max_force or torque_or_force):
+        raise c.UsageError(
+            "--max-torque, --max-force and the torque and force objectives need a task in time (--path or "
+            "--trajectory FILE): a pose file without a time column T is sized at its poses, with no motion "
+            "between them"
+        )
     bounds = EQ32.copy()
     bounds[:, 1] = [args.r_bound, args.l_bound, args.d_max_bound]
     if np.any(bounds[:, 1] <= bounds[:, 0]):
@@ -197,7 +207,8 @@ def run(args) -> int:
     from rprs.dynamics.params import ReachLimits
 
     c.usage(_check_bounds, bounds)
-    reserve = args.stroke_reserve if args.stroke_reserve is not None else (PATH_RESERVE if args.path else 0.0)
+    timed = not isinstance(task, (BoxTask, PoseTask))  # a path or a trajectory: a controller will follow it
+    reserve = args.stroke_reserve if args.stroke_reserve is not None else (PATH_RESERVE if timed else 0.0)
     args.limits = c.usage(ReachLimits, stroke_reserve=reserve)
     if args.objectives or args.max_torque or args.max_force:
         from .pareto import run as run_pareto
@@ -238,7 +249,7 @@ def _single(args, task, bounds) -> int:
             res = optimize(task, executor=ex, progress=progress, **opts)
         finally:
             done()
-        scale = None
+        scale, at_scale = None, None
         if not res.feasible and _is_circle(task):
             if not args.quiet:
                 c.say(
@@ -247,25 +258,33 @@ def _single(args, task, bounds) -> int:
                     "for the largest one at which it finds a certified design ...",
                 )
             make = _circle_at(task)
-            scale, _ = max_orientation_scale(make, executor=ex, hi=task.path.orientation_scale, **opts)
+            steps: list[dict] = []
+            scale, at_scale = max_orientation_scale(
+                make, executor=ex, hi=task.path.orientation_scale, progress=steps.append, **opts
+            )
             res.max_orientation_scale = scale
             # What the bisection found replaces the guess about the budget.
             if scale is None:
                 found = "; bisecting the orientation scale, the search finds no design at any scale, 0 included"
             elif scale >= task.path.orientation_scale:  # the bisection's own search at this scale found one
                 found = f"; a second search at this scale certified a design, so one exists: {MAY_FIND.lower()}"
-            else:
+            else:  # the bisection's upper end: the least scale above the answer it searched and found nothing at
+                upper = min(
+                    h["orientation_scale"] for h in steps if not h["certified"] and h["orientation_scale"] > scale
+                )
                 found = (
-                    f"; bisecting the orientation scale, the search certifies designs up to {scale:.3f} "
-                    "and none at the larger scales it tried"
+                    f"; bisecting the orientation scale to 0.001, the search certifies a design at {scale:.3f} "
+                    f"and none at {upper:g}"
                 )
             res.message = res.message.replace(f". {MAY_FIND}", "") + found
     payload = res.as_dict()
     payload["task"] = _describe(args, task)
     if not res.feasible and _is_circle(task):
         payload["max_orientation_scale"] = scale
+        payload["max_orientation_scale_design"] = None if scale is None else _scale_design(at_scale)
         if scale is None:
             payload["max_orientation_scale_null_reason"] = "the search found no design even at orientation scale 0"
+            payload["max_orientation_scale_design_null_reason"] = payload["max_orientation_scale_null_reason"]
     lines = [
         f"r = {res.x[0]:.5f} m, l = {res.x[1]:.5f} m, d_max = {res.x[2]:.5f} m",
         f"objective r + l + d_max = {res.objective:.5f} m",
@@ -276,11 +295,13 @@ def _single(args, task, bounds) -> int:
         lines += report_lines(res.report)
     if "max_orientation_scale" in payload:
         k = payload["max_orientation_scale"]
+        at = payload.get("max_orientation_scale_design")
         lines.append(
             "the search found no design at any orientation scale, 0 included"
-            if k is None
+            if k is None or at is None
             else f"largest orientation scale at which the search found a certified design: {k:.3f} "
-            f"(--orientation-scale {k:.3f})"
+            f"(--orientation-scale {k:.3f}); certified there: r = {at['r']:.5f} m, l = {at['l']:.5f} m, "
+            f"d_max = {at['d_max']:.5f} m"
         )
     if args.out is not None and res.geometry is not None:  # an uncertified design goes beside --out
         if (failed := c.write_out(args, res.save, res.certified, payload, lines, "design_file")) is not None:
@@ -290,6 +311,17 @@ def _single(args, task, bounds) -> int:
         c.say(args, res.message if not res.feasible else f"{res.message}: the design is not certified")
         return c.CANNOT
     return c.OK
+
+
+def _scale_design(res) -> dict:
+    """The design the orientation-scale bisection certified at its answer, with its certificate there."""
+    return {
+        "r": float(res.x[0]),
+        "l": float(res.x[1]),
+        "d_max": float(res.x[2]),
+        "objective": float(res.objective),
+        "certificate": res.report.as_dict(),
+    }
 
 
 def _is_circle(task) -> bool:
@@ -309,6 +341,8 @@ def _circle_at(task):
 
 
 def _describe(args, task) -> dict:
-    if args.poses:
+    from rprs.design.task import PoseTask
+
+    if isinstance(task, PoseTask):
         return {"kind": "poses", "file": args.poses, "poses": len(task.poses)}
     return task.describe()

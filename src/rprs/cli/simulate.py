@@ -1,4 +1,4 @@
-"""rprs simulate: one closed-loop run of CTC, PCWO or PC on a path."""
+"""rprs simulate: one closed-loop run of CTC, PCWO or PC on a path or a trajectory file."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from . import _common as c
 def add(sub) -> None:
     p = sub.add_parser(
         "simulate",
-        help="run a controller on a path in closed loop (compiled, 1 ms steps)",
+        help="run a controller on a path or a trajectory in closed loop (compiled, 1 ms steps)",
         description="CTC, PCWO or PC on the task-space plant (or MuJoCo's closed chain) with RK4 "
         "at Ts = 1 ms, SPEC's noise and external disturbance (seeded), friction, and "
         "a 0.9 model estimate. Prints the RMS errors of eqs. 39-40, the "
@@ -20,7 +20,11 @@ def add(sub) -> None:
     )
     c.add_path(p, required=True)
     p.add_argument("--controller", choices=["ctc", "pcwo", "pc"], required=True)
-    p.add_argument("--duration", type=c.positive, help="s (default: the path's own, 100 or 120)")
+    p.add_argument(
+        "--duration",
+        type=c.positive,
+        help="s (default: the path's own, 100 or 120, or the trajectory's; past its end the reference holds still)",
+    )
     p.add_argument(
         "--estimate-scale", type=c.estimate_scale, default=0.9, help="controller's masses and inertias x this (0, 10]"
     )
@@ -62,8 +66,7 @@ def run(args) -> int:
     from rprs.dynamics import kinematics as kin
 
     geom = c.geometry(args)
-    c.circle_options(args)
-    path = c.make_path(args.path, args)
+    path = c.reference_path(args)
     duration = path.duration if args.duration is None else args.duration
     if duration < 1e-3:
         raise c.UsageError(f"--duration {duration:g} s is shorter than one control period (0.001 s)")
