@@ -18,7 +18,8 @@ acceleration jumps (the polygon's blends) both sides are bounded.
 Between grid points the timing is one of constant sdd, and its 1 ms samples may go over a bound where
 the path changes faster than the grid sees (where it stops and turns, at the polygon's corners): the
 grid is refined there until every sample is within RTOL of the bounds it was solved for, which are RTOL
-below the given ones: so every sample meets the given bounds. Where the path stands still
+below the given ones (less where gravity alone needs more: the given bounds decide feasibility), and
+within the given ones: so every sample meets the given bounds. Where the path stands still
 (a dwell in a trajectory file), each moving piece is timed from rest to rest and the hold takes no time.
 """
 
@@ -52,6 +53,8 @@ REFINE_ROUNDS = 8  # grid refinements at most, each where the samples go over a 
 ACTIVE = 0.99  # a bound is active where the timing uses at least this share of it
 # A pose list's parameter: one unit per 1 mm or 0.5 deg of pose change, whichever is more (SPEC's sampling).
 CHORD_LENGTH, CHORD_ANGLE = 1e-3, 0.5 * DEG
+MAX_SAMPLES = 10**8  # a result of more samples than this (a motion over a day at 1 ms) is refused
+MAX_GRID = 100_000  # toppra's grid points at most
 STILL = 1e-12  # m or rad: a pose that changes less than this from one 1 ms sample to the next stands still
 
 
@@ -261,7 +264,7 @@ def coefficients(
     xmax = np.full(len(s), np.inf)
     if limits.speed is not None:
         qs = np.abs(np.einsum("nij,nj->ni", kin.jacobian(mu, geom), d1)).reshape(len(s), 2, 6)  # |J mu'|
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", over="ignore"):  # inf where the path does not move a joint
             xmax = np.min((limits.speed / qs) ** 2, axis=(1, 2))
     return Coefficients(s, a, b, c, xmax)
 
@@ -435,19 +438,16 @@ def retime(
     ValueError
         For bad arguments.
     """
-    if not (isinstance(grid, int) and grid >= 10):
-        raise ValueError(f"the grid needs at least 10 points, got {grid!r}")
+    if not (isinstance(grid, int) and 10 <= grid <= MAX_GRID):
+        raise ValueError(f"the grid needs 10 to {MAX_GRID} points, got {grid!r}")
     s_grid = _around_holds(path, np.linspace(0.0, 1.0, grid))
-    # Solved within bounds RTOL below the given ones, and refined until no sample goes more than RTOL over
-    # those: so every sample of the result meets the given bounds.
-    within = dataclasses.replace(
-        limits,
-        **{f.name: v / (1 + RTOL) for f in dataclasses.fields(limits) if (v := getattr(limits, f.name)) is not None},
-    )
+    # Solved within bounds RTOL below the given ones (less where gravity alone needs more of an effort
+    # bound: the margin only shapes the timing, the given bounds decide what is feasible), and refined
+    # until no sample goes more than RTOL over those nor over the given ones.
     for _ in range(REFINE_ROUNDS + 1):
-        res = _attempt(path, s_grid, geom, within, inertia, payload, reach, Ts)
+        res = _attempt(path, s_grid, geom, limits, inertia, payload, reach, Ts)
         use = res.utilisation().max(axis=1)
-        over = use > 1 + RTOL
+        over = (use > 1 + RTOL) | (dataclasses.replace(res, limits=limits).utilisation().max(axis=1) > 1)
         if not over.any():
             break
         s_grid = _around_holds(path, _refined(s_grid, res.s, over))
@@ -464,7 +464,8 @@ def _attempt(path, s_grid, geom, limits, inertia, payload, reach, Ts) -> RetimeR
     if not all(np.isfinite(x).all() for x in (k.a, k.b, k.c)):
         i = int(np.flatnonzero(~np.isfinite(k.c).all(axis=(1, 2)) | ~np.isfinite(k.a + k.b).all(axis=(1, 2)))[0])
         raise Infeasible(f"the efforts do not exist at s = {s_grid[i]:.6g} (the forward singularity)", s_grid[i])
-    _require_static(k, limits)
+    _require_static(k, limits)  # judged against the given bounds
+    limits = _margined(k, limits)
     # Rest to rest between the holds, each piece its own problem; a hold takes no time.
     cut = np.flatnonzero(np.isin(s_grid, np.ravel(path.holds)))
     pieces = np.r_[0, cut, len(s_grid) - 1].reshape(-1, 2)  # (first, last) grid index of each moving piece
@@ -479,6 +480,11 @@ def _attempt(path, s_grid, geom, limits, inertia, payload, reach, Ts) -> RetimeR
         i = int(np.flatnonzero(~np.isfinite(dt))[0])
         raise Infeasible(f"the path cannot move past s = {s_grid[i]:.6g} within the bounds", s_grid[i])
     t_grid = np.r_[0.0, np.cumsum(dt)]
+    if t_grid[-1] / Ts > MAX_SAMPLES:
+        raise Infeasible(
+            f"the fastest timing within the bounds takes {t_grid[-1]:.6g} s, over {MAX_SAMPLES:.0e} samples at "
+            f"{Ts * 1e3:g} ms: too slow to write; raise the bounds (--max-joint-speed, --max-torque, --max-force)"
+        )
     t, s, sdot, sddot = _timing(s_grid, sd, t_grid, Ts)
     mu, d1, d2 = path.derivatives(s)
     samples = TaskSamples(t, mu, d1 * sdot[:, None], d1 * sddot[:, None] + d2 * (sdot * sdot)[:, None])
@@ -542,6 +548,27 @@ def _require_static(k: Coefficients, limits: ActuatorLimits) -> None:
         )
 
 
+def _margined(k: Coefficients, limits: ActuatorLimits) -> ActuatorLimits:
+    """The bounds toppra is solved for: RTOL below the given ones, or less where gravity needs more.
+
+    An effort bound that gravity alone (rho = c) needs more than bound / (1 + RTOL) of is solved at
+    just above that need (never above the bound itself): the margin shapes the timing only.
+    """
+    need = np.abs(k.c).max(axis=(0, 1)) if len(k.s) else np.zeros(6)  # (6,)
+    rotary, prismatic = float(need[:3].max()), float(need[3:].max())
+
+    def capped(bound, static=0.0):
+        return min(bound, max(bound / (1 + RTOL), static * (1 + 1e-9)))
+
+    speed = {}
+    if limits.max_rotary_speed is not None and limits.max_prismatic_speed is not None:
+        speed = {"max_rotary_speed": limits.max_rotary_speed / (1 + RTOL)}
+        speed["max_prismatic_speed"] = limits.max_prismatic_speed / (1 + RTOL)
+    return dataclasses.replace(
+        limits, max_torque=capped(limits.max_torque, rotary), max_force=capped(limits.max_force, prismatic), **speed
+    )
+
+
 @dataclass(frozen=True)
 class _Span:
     """What toppra asks of a path besides the constraints' coefficients: its interval of s and its dof."""
@@ -587,4 +614,14 @@ def _timing(s_grid, sd, t_grid, Ts: float):
     return t, s, sdot, u[i]
 
 
-__all__ = ["ActuatorLimits", "GeometricPath", "RetimeResult", "Infeasible", "Coefficients", "coefficients", "retime"]
+__all__ = [
+    "MAX_GRID",
+    "MAX_SAMPLES",
+    "ActuatorLimits",
+    "GeometricPath",
+    "RetimeResult",
+    "Infeasible",
+    "Coefficients",
+    "coefficients",
+    "retime",
+]

@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 SAMPLE_PERIOD = 0.01  # s: SPEC asks at least one sample per 10 ms of path time,
 POSITION_STEP = 1e-3  # m: and per 1 mm of position change,
 ANGLE_STEP = math.radians(0.5)  # rad: or 0.5 deg of orientation change, whichever is denser
-MAX_PATH_SAMPLES = 20_000_000  # samples of one path's certificate at most (its times and s, 8 bytes each, kept)
+MAX_PATH_SAMPLES = 5_000_000  # samples of one path's certificate at most (its times and s, 8 bytes each, kept)
 PIECE = 1 << 16  # samples judged at once: the certificate's memory is bounded whatever the path's length
 _SPLIT_BLOCK = 1024  # intervals of the 10 ms grid that sample_times splits at once
 _MIN_INTERVAL = 1e-9  # s: sample_times splits no interval below this (a path that jumps)

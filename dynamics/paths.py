@@ -233,20 +233,10 @@ def read_table(path, columns, optional=()) -> np.ndarray:
 
     want = ",".join(columns) + (f"; optionally {','.join(optional)}" if optional else "")
     text = {"dtype": str, "keep_default_na": False, "encoding": "utf-8-sig", "header": None}
-    try:
-        first = pd.read_csv(path, nrows=1, **text).to_numpy(dtype=object)[0]  # the first line that is not blank
-    except pd.errors.EmptyDataError:
-        raise ValueError(f"{path}: no rows (the file is empty)") from None
-    header = [str(x).strip().upper() for x in first]
+    header = header_row(path)
     if all(_is_number(x) for x in header if x):
         raise ValueError(f"{path}: the first row is not a header; start the file with one naming the columns {want}")
-    for name in dict.fromkeys(x for x in header if x):
-        where = [k + 1 for k, x in enumerate(header) if x == name]
-        if len(where) > 1:
-            raise ValueError(
-                f"{path}: the header names column {name} {len(where)} times (fields {', '.join(map(str, where))}); "
-                "keep one"
-            )
+    _check_repeats(path, header)
     missing = [x for x in columns if x not in header]
     if missing:
         raise ValueError(f"{path}: the header lacks column(s) {', '.join(missing)} (need {want})")
@@ -271,6 +261,68 @@ def read_table(path, columns, optional=()) -> np.ndarray:
     return _read_cells(path, cols, idx, text)  # find and name what is wrong, or read what the fast path could not
 
 
+def header_row(path) -> list[str]:
+    """The first row of a CSV file that is not blank, its cells stripped and upper-cased (linear in its length)."""
+    import csv
+
+    with open(path, encoding="utf-8-sig", newline="") as f:
+        try:
+            for row in csv.reader(f):
+                if row and (len(row) > 1 or row[0].strip()):
+                    return [x.strip().upper() for x in row]
+        except csv.Error as e:
+            raise ValueError(f"{path}: the header row cannot be read ({e})") from None
+    raise ValueError(f"{path}: no rows (the file is empty)")
+
+
+def _check_repeats(path, header, what="the header names column") -> None:
+    """ValueError if a (non-empty) name appears more than once in ``header``: one pass, a dict of positions."""
+    where: dict[str, list[int]] = {}
+    for k, x in enumerate(header):
+        if x:
+            where.setdefault(x, []).append(k + 1)
+    for name, fields in where.items():
+        if len(fields) > 1:
+            raise ValueError(
+                f"{path}: {what} {name} {len(fields)} times (fields {', '.join(map(str, fields))}); keep one"
+            )
+
+
+# A plain CSV number: ASCII digits, an optional sign, point and exponent (what float() reads beyond it,
+# such as 1_0 or fullwidth digits, is refused); inf and nan words are refused as not finite.
+_PLAIN_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_NOT_FINITE = re.compile(r"[+-]?(?:inf|infinity|nan)", re.IGNORECASE)
+SHOWN_CHARS = 40  # characters of a bad cell echoed in a message
+
+
+def shown_cell(cell: str) -> str:
+    """A cell's text for a message: quoted, cut to its first SHOWN_CHARS characters if longer."""
+    if len(cell) <= SHOWN_CHARS:
+        return repr(cell)
+    return f"{cell[:SHOWN_CHARS]!r}... ({len(cell):,} characters)"
+
+
+def _unterminated_quote(path) -> str | None:
+    """Where a quote opens that never closes: 'row L, column C' (L its line in the file), or None."""
+    header = header_row(path)
+    inside, start = False, None
+    with open(path, encoding="utf-8-sig", errors="replace", newline="") as f:
+        for k, line in enumerate(f, 1):
+            field = 0
+            for ch in line:
+                if ch == '"':
+                    inside = not inside
+                    if inside:
+                        start = (k, field)
+                elif ch == "," and not inside:
+                    field += 1
+    if not inside or start is None:
+        return None
+    row, at = start
+    name = header[at] if at < len(header) and header[at] else f"field {at + 1}"
+    return f"row {row}, column {name}"
+
+
 def _exact_floats(pd) -> dict:
     """read_csv's option for numbers read as Python reads them: pandas 3 does by default (and deprecates it)."""
     return {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
@@ -284,7 +336,13 @@ def _read_cells(path, cols, idx, text) -> np.ndarray:
         raw = pd.read_csv(path, skip_blank_lines=False, **text)
     except pd.errors.ParserError as e:
         m = re.search(r"Expected (\d+) fields in line (\d+), saw (\d+)", str(e))
-        why = f"row {m[2]} has {m[3]} fields, the header {m[1]}" if m else str(e).splitlines()[-1]
+        quote = None if m else _unterminated_quote(path)
+        if m:
+            why = f"row {m[2]} has {m[3]} fields, the header {m[1]}"
+        elif quote:
+            why = f"{quote}: a quote opens there and is never closed"
+        else:
+            why = str(e).splitlines()[-1]
         raise ValueError(f"{path}: {why}") from None
     blank = np.ones(len(raw), dtype=bool)
     for k in raw.columns:
@@ -299,12 +357,13 @@ def _read_cells(path, cols, idx, text) -> np.ndarray:
         where = f"{path}: row {rows[i] + 1}, column {cols[j]}"
         if not cell:
             raise ValueError(f"{where}: the cell is empty")
-        try:
-            out[i, j] = float(cell)
-        except ValueError:
-            raise ValueError(f"{where}: {cell!r} is not a number") from None
+        if _NOT_FINITE.fullmatch(cell):
+            raise ValueError(f"{where}: {shown_cell(cell)} is not finite")
+        if not _PLAIN_NUMBER.fullmatch(cell):
+            raise ValueError(f"{where}: {shown_cell(cell)} is not a number")
+        out[i, j] = float(cell)
         if not math.isfinite(out[i, j]):
-            raise ValueError(f"{where}: {cell!r} is not finite")
+            raise ValueError(f"{where}: {shown_cell(cell)} is not finite")
     return out
 
 

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from .effort import TS
-from .paths import DEG, POSE_COLUMNS, read_table, write_table
+from .paths import DEG, POSE_COLUMNS, _check_repeats, header_row, read_table, write_table
 
 CONTROL_PERIOD = TS  # s, the controllers' sample period
 MIN_SPAN = 2 * CONTROL_PERIOD  # s, the shortest trajectory a closed loop can follow
@@ -35,6 +35,13 @@ TIME_COLUMN = "T"
 VELOCITY_COLUMNS = tuple("D" + c for c in POSE_COLUMNS)
 ACCELERATION_COLUMNS = tuple("DD" + c for c in POSE_COLUMNS)
 _ANGLES = slice(3, 6)
+# The physical range of a trajectory file's cells (file units); past it a cell is refused, so that no
+# arithmetic on it overflows: positions m, angles deg, velocities m/s and deg/s, accelerations m/s^2, deg/s^2.
+MAX_TIME = 1e9  # s, |t|
+MAX_POSITION = 100.0  # m, |X|, |Y|, |Z|
+MAX_ANGLE = 1e4  # deg, |ALPHA|, |BETA|, |GAMMA|
+MAX_SPEED = (1e4, 1e6)  # m/s and deg/s, |dX| .. |dGAMMA|
+MAX_ACCELERATION = (1e8, 1e10)  # m/s^2 and deg/s^2, |ddX| .. |ddGAMMA|
 
 
 @dataclass(frozen=True, eq=False)
@@ -178,10 +185,38 @@ def _require_pyarrow(path) -> None:
 
 
 def _header(path) -> list[str]:
-    import pandas as pd
+    return header_row(path)
 
-    names = pd.read_csv(path, nrows=0, encoding="utf-8-sig", dtype=str).columns
-    return [str(x).strip().upper() for x in names]
+
+def _bound(column: str) -> tuple[float, str]:
+    """The largest magnitude a cell of the column may have, and its unit."""
+    if column == TIME_COLUMN:
+        return MAX_TIME, "s"
+    angle = column.lstrip("D") in POSE_COLUMNS[3:]
+    if column in POSE_COLUMNS:
+        return (MAX_ANGLE, "deg") if angle else (MAX_POSITION, "m")
+    if column in VELOCITY_COLUMNS:
+        return MAX_SPEED[angle], "deg/s" if angle else "m/s"
+    return MAX_ACCELERATION[angle], "deg/s^2" if angle else "m/s^2"
+
+
+def _check_range(path, col: dict, parquet: bool) -> None:
+    """ValueError naming the first row (its line in the file) and column of a cell out of its physical range."""
+    first = None
+    for c, a in col.items():
+        limit, _ = _bound(c)
+        bad = np.flatnonzero(~(np.abs(a) <= limit))
+        if len(bad) and (first is None or bad[0] < first[0]):
+            first = (int(bad[0]), c)
+    if first is None:
+        return
+    k, c = first
+    limit, unit = _bound(c)
+    row = f"data row {k + 1}" if parquet else f"row {int(_lines(path)[k])}"
+    raise ValueError(
+        f"{path}: {row}, column {_shown(c)}: {col[c][k]:g} {unit} is outside the physical range "
+        f"[-{limit:g}, {limit:g}] {unit} a trajectory file may hold"
+    )
 
 
 def _lines(path) -> np.ndarray:
@@ -200,35 +235,40 @@ def _read_csv(path) -> tuple[np.ndarray, list[str]]:
 
 
 def _read_parquet(path) -> tuple[np.ndarray, list[str]]:
-    import pandas as pd
-
     _require_pyarrow(path)
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
     try:
-        frame = pd.read_parquet(path)
+        table = pq.ParquetFile(path).read()
     except Exception as e:  # pyarrow raises its own error types for a file that is not Parquet
         raise ValueError(f"{path}: not a readable Parquet file ({str(e).splitlines()[0]})") from None
-    header = [str(x).strip().upper() for x in frame.columns]
-    for name in dict.fromkeys(header):
-        where = [k + 1 for k, x in enumerate(header) if x == name]
-        if len(where) > 1:
-            raise ValueError(f"{path}: column {name} appears {len(where)} times (fields {where}); keep one")
+    header = [str(x).strip().upper() for x in table.column_names]
+    _check_repeats(path, header, "the file has column")
     want = (TIME_COLUMN,) + POSE_COLUMNS
     missing = [c for c in want if c not in header]
     if missing:
         raise ValueError(f"{path}: the file lacks column(s) {', '.join(missing)} (need t,{','.join(POSE_COLUMNS)})")
     present = [c for c in VELOCITY_COLUMNS + ACCELERATION_COLUMNS if c in header]
     cols = present + list(want)
-    if len(frame) == 0:
+    if table.num_rows == 0:
         raise ValueError(f"{path}: no rows")
-    out = np.empty((len(frame), len(cols)))
+    out = np.empty((table.num_rows, len(cols)))
     for j, c in enumerate(cols):
-        try:
-            out[:, j] = pd.to_numeric(frame.iloc[:, header.index(c)], errors="raise").to_numpy(dtype=float)
-        except (ValueError, TypeError):
-            raise ValueError(f"{path}: column {c} holds entries that are not numbers") from None
+        column = table.column(header.index(c))
+        kind = column.type
+        if not (pa.types.is_integer(kind) or pa.types.is_floating(kind)):
+            raise ValueError(
+                f"{path}: column {_shown(c)} holds {kind} entries, not numbers; store it as floats (s, m, deg)"
+            )
+        if column.null_count:
+            k = int(pc.index(pc.is_null(column), True).as_py())
+            raise ValueError(f"{path}: data row {k + 1}, column {_shown(c)}: the cell is empty")
+        out[:, j] = column.to_numpy().astype(float)
         bad = np.flatnonzero(~np.isfinite(out[:, j]))
         if len(bad):
-            raise ValueError(f"{path}: data row {bad[0] + 1}, column {c}: {out[bad[0], j]} is not finite")
+            raise ValueError(f"{path}: data row {bad[0] + 1}, column {_shown(c)}: {out[bad[0], j]} is not finite")
     return out, cols
 
 
@@ -261,6 +301,7 @@ def read_trajectory(path) -> Trajectory:
         a[:, _ANGLES] *= DEG
         return a
 
+    _check_range(path, col, parquet)
     t = col[TIME_COLUMN]
     mu, dmu, ddmu = stack(POSE_COLUMNS), stack(VELOCITY_COLUMNS), stack(ACCELERATION_COLUMNS)
     k = _first_not_rising(t)

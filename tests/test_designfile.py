@@ -68,17 +68,21 @@ def test_reach_refuses_limits_that_would_call_paper_w1_feasible(tmp_path):
     assert strict_json(r.stdout)["ok"] is False
 
 
+SMALL_BOX = ("--box", "-0.01", "0.01", "-0.01", "0.01", "0.18", "0.19")
+
+
 def test_reach_says_which_limits_are_not_the_defaults(tmp_path):
+    # A small box: what is said of the limits does not depend on the task.
     f = design(tmp_path, geometry=W1, limits={"s_min": 0.1, "phi_max": math.radians(70)})
-    r = rprs("reach", "--workspace", "W1", "--design", f, "--json")
+    r = rprs("reach", *SMALL_BOX, "--design", f, "--json")
     out = strict_json(r.stdout)
     assert sorted(out["limits_not_default"]) == ["phi_max", "s_min"]
     assert out["limits"]["s_min"] == 0.1 and out["limits"]["rho_min"] == ReachLimits().rho_min
-    text = rprs("reach", "--workspace", "W1", "--design", f).stdout
+    text = rprs("reach", *SMALL_BOX, "--design", f).stdout
     assert "s_min = 0.1 (default 0.05)" in text and "phi_max = 70 deg (default 75 deg)" in text
-    plain = rprs("reach", "--workspace", "W1", "--json")  # the defaults: nothing to say
+    plain = rprs("reach", *SMALL_BOX, "--json")  # the defaults: nothing to say
     assert strict_json(plain.stdout)["limits_not_default"] == []
-    assert "not the defaults" not in rprs("reach", "--workspace", "W1").stdout
+    assert "not the defaults" not in rprs("reach", *SMALL_BOX).stdout
 
 
 # ----------------------------------------------------------------------------- silent misreads and crashes

@@ -210,3 +210,107 @@ def test_a_path_too_short_for_the_motors_is_held_to_20_ms():
     poses = np.array([[0.0, 0.0, 0.15, 0.0, 0.0, 0.0], [1e-6, 0.0, 0.15, 0.0, 0.0, 0.0]])
     res = rt.retime(rt.GeometricPath.of_poses(poses), VP, rt.ActuatorLimits(100.0, 1000.0), grid=50)
     assert res.duration == pytest.approx(2 / np.sqrt(rt.SDD_MAX), rel=1e-3) and res.active_share() == {}
+
+
+F8_DESIGN = {  # a design certified for the figure eight with an elevation margin of 1e-12 rad: no room between samples
+    "format": "rprs-design/1",
+    "geometry": {
+        "r": 0.04512216831344579,
+        "l": 0.21985283425549504,
+        "d_max": 0.26487180690188106,
+        "delta": 0.0,
+        "psi": [0.0, 2.0943951023931953, 4.1887902047863905],
+        "R": None,
+    },
+    "limits": {"phi_min": 0.08726646259971647, "phi_max": 1.3089969389957472, "rho_min": 0.005, "s_min": 0.05,
+               "stroke_reserve": 0.01},
+}  # fmt: skip
+
+
+def test_a_written_trajectory_that_leaves_the_reach_limits_between_samples_exits_1_and_replaces_nothing(tmp_path):
+    import json
+    from pathlib import Path
+
+    design, out = tmp_path / "f8.json", tmp_path / "r.csv"
+    design.write_text(json.dumps(F8_DESIGN))
+    out.write_text("an earlier result\n")
+    f8 = Path(__file__).parents[1] / "docs" / "examples" / "figure_eight.csv"
+    argv = ["retime", "--trajectory", f8, "--design", design, "--max-torque", 1e4, "--max-force", 1e4, "--out", out]
+    code, res = run(*argv)
+    assert code == 1 and "elevation" in res["error"] and res["reach"]["broken"] == ["elevation"]
+    assert out.read_text() == "an earlier result\n" and res["out"] is None
+    assert res["incomplete_out"] == str(tmp_path / "r.incomplete.csv") and (tmp_path / "r.incomplete.csv").exists()
+    assert not (tmp_path / "r.png").exists()
+    # What --out would have been does fail rprs reach, as the run said.
+    code, reach = run("reach", "--trajectory", tmp_path / "r.incomplete.csv", "--design", design)
+    assert code == 1 and reach["broken"] == ["elevation"]
+
+
+def test_gravity_is_judged_against_the_given_bound_not_the_solving_margin(tmp_path):
+    # Gravity needs 1.002 x less than the bound: within it, but not within the 0.5 % solving margin.
+    poses = np.array([[0.0, 0.0, 0.15, 0.0, 0.0, 0.0], [1e-4, 0.0, 0.15, 0.0, 0.0, 0.0]])
+    k = rt.coefficients(rt.GeometricPath.of_poses(poses), np.linspace(0.0, 1.0, 50), VP, rt.ActuatorLimits(1.0, 1.0))
+    need = float(np.abs(k.c[..., 3:]).max())
+    f = tmp_path / "poses.csv"
+    f.write_text("X,Y,Z,ALPHA,BETA,GAMMA\n0,0,0.15,0,0,0\n0.0001,0,0.15,0,0,0\n")
+    code, res = run(
+        "retime", "--poses", f, "--design", "vp", "--max-torque", 1, "--max-force", 1.002 * need, "--grid", 50
+    )
+    assert code == 0 and res["meets_bounds"] and max(res["peak_over_bound"].values()) <= 1.0
+    below = round(0.999 * need, 4)
+    code, res = run("retime", "--poses", f, "--design", "vp", "--max-torque", 1, "--max-force", below, "--grid", 50)
+    assert code == 1 and "gravity alone" in res["error"] and f"the bound {below:g} N" in res["error"]
+    assert res["bound"] == below
+
+
+def test_a_timing_too_slow_to_write_exits_1_naming_the_speed_bound():
+    argv = ["--max-torque", 6, "--max-force", 80, "--grid", 100, "--max-joint-speed", 1e-12, 1e-12]
+    code, res = run("retime", "--path", "polygon", "--design", "vp", *argv)
+    assert code == 1 and "--max-joint-speed" in res["error"] and "samples" in res["error"]
+
+
+def test_huge_speed_bounds_warn_of_nothing():
+    import warnings
+
+    path = rt.GeometricPath.of_path(Polygon())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = rt.retime(path, VP, rt.ActuatorLimits(6.0, 80.0, 1e300, 1e300), grid=100, original_peaks=False)
+    assert res.utilisation().max() <= 1.0
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--grid", 0], "10 to 100000"),
+        (["--grid", 9], "10 to 100000"),
+        (["--grid", 100001], "10 to 100000"),
+        (["--out", ""], "--out is empty"),
+        (["--plot", ""], "--plot is empty"),
+        (["--plot", "{dir}/fig.jpg"], "--plot"),
+        (["--out", "{dir}/same.csv", "--plot", "{dir}/same.csv"], "are the same file"),
+    ],
+)
+def test_bad_output_arguments_exit_2_before_the_run(tmp_path, argv, needle):
+    argv = [str(a).format(dir=tmp_path) for a in argv]
+    code, res = run("retime", "--path", "polygon", "--design", "vp", "--max-torque", 6, "--max-force", 80, *argv)
+    assert code == 2 and needle in res["error"]
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_parquet_out_without_pyarrow_exits_2_before_the_run(tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow raises ImportError
+    out = tmp_path / "r.parquet"
+    code, res = run("retime", "--path", "polygon", "--design", "vp", "--max-torque", 6, "--max-force", 80, "--out", out)
+    assert code == 2 and "pyarrow" in res["error"] and f"--out {out}" in res["error"]
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("suffix, magic", [("svg", b"<?xml"), ("pdf", b"%PDF"), ("png", b"\x89PNG")])
+def test_the_figure_is_written_in_the_format_its_suffix_names(tmp_path, suffix, magic):
+    fig = tmp_path / f"fig.{suffix}"
+    argv = ["--max-torque", 6, "--max-force", 80, "--grid", 100, "--plot", fig]
+    code, res = run("retime", "--path", "polygon", "--design", "vp", *argv)
+    assert code == 0 and res["plot"] == str(fig) and fig.read_bytes().startswith(magic)

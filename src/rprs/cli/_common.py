@@ -295,6 +295,12 @@ def read_trajectory(path, flag: str = "--trajectory"):
     """The Trajectory of a file (rprs.dynamics.trajectory), or a UsageError naming the flag, row and column."""
     from rprs.dynamics.trajectory import read_trajectory as read
 
+    return read_file(read, flag, path)
+
+
+def read_file(read, flag: str, path):
+    """``read(path)``, with what is wrong with the file (missing, unreadable, a bad row) as a UsageError naming
+    ``flag``; the reader's ValueError names the file, the row and the column."""
     try:
         return read(path)
     except FileNotFoundError:
@@ -353,14 +359,7 @@ def add_task(p, what: str) -> None:
 def read_poses(path):
     from rprs.dynamics.paths import read_poses as read
 
-    try:
-        return read(path)
-    except FileNotFoundError:
-        raise UsageError(f"--poses {path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise UsageError(f"--poses {path}: cannot read it ({e})") from None
-    except ValueError as e:
-        raise UsageError(f"--poses {e}") from None
+    return read_file(read, "--poses", path)
 
 
 def box(args):

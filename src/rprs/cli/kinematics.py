@@ -190,14 +190,9 @@ def _fk_track(args, geom) -> int:
         raise c.UsageError("--all goes with --joints; a joint log is followed in one mode")
     if args.out is not None:
         c.check_out_file(args.out)
-    try:
-        table = read_table(args.joints_file, ("TH1", "TH2", "TH3", "D1", "D2", "D3"))
-    except FileNotFoundError:
-        raise c.UsageError(f"--joints-file {args.joints_file}: no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise c.UsageError(f"--joints-file {args.joints_file}: cannot read it ({e})") from None
-    except ValueError as e:
-        raise c.UsageError(f"--joints-file {e}") from None
+    table = c.read_file(
+        lambda f: read_table(f, ("TH1", "TH2", "TH3", "D1", "D2", "D3")), "--joints-file", args.joints_file
+    )
     Q = np.c_[table[:, :3] * c.DEG, table[:, 3:]]
     start = None if args.start is None else c.pose_si(args.start)
     track = fkin.fk_track(Q, geom, start=start, mode=args.mode)

@@ -2,7 +2,20 @@
 
 from __future__ import annotations
 
+import argparse
+
 from . import _common as c
+
+MAX_GRID = 100_000  # as rprs.design.retime.MAX_GRID (not imported here: the parser loads no numpy)
+FIGURE_FORMATS = ("png", "pdf", "svg", "eps", "ps")  # --plot's suffix names the format
+
+
+def _grid(text: str) -> int:
+    """--grid: a whole number; its range (10 to MAX_GRID) is judged in ``run``, naming the flag."""
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text.strip()!r} is not a whole number") from None
 
 
 def add(sub) -> None:
@@ -43,17 +56,22 @@ def add(sub) -> None:
     )
     p.add_argument(
         "--grid",
-        type=c.count,
+        type=_grid,
         default=1000,
         metavar="N",
-        help="toppra's grid points along the path (default 1000, at least 10), refined where the samples "
+        help=f"toppra's grid points along the path (default 1000, 10 to {MAX_GRID}), refined where the samples "
         "between them go over a bound",
     )
     p.add_argument("--payload", type=c.payload, help=c.PAYLOAD_HELP)
     p.add_argument(
         "--out", metavar="FILE", help="the retimed trajectory file (CSV, or .parquet); its figure goes beside it (.png)"
     )
-    p.add_argument("--plot", metavar="FILE", help="the figure of the active bound along the path, PNG")
+    p.add_argument(
+        "--plot",
+        metavar="FILE",
+        help="the figure of the active bound along the path, in the format its suffix names: "
+        + ", ".join(f".{f}" for f in FIGURE_FORMATS),
+    )
     c.add_design(p)
     p.set_defaults(run=run)
 
@@ -105,17 +123,30 @@ def run(args) -> int:
     from rprs.dynamics import kinematics as kin
     from rprs.dynamics.trajectory import MIN_SPAN
 
-    if args.grid < 10:
-        raise c.UsageError(f"--grid {args.grid}: toppra's grid needs at least 10 points")
+    if not 10 <= args.grid <= MAX_GRID:
+        raise c.UsageError(f"--grid {args.grid}: toppra's grid takes 10 to {MAX_GRID} points")
     speed = args.max_joint_speed or (None, None)
-    limits = ActuatorLimits(args.max_torque, args.max_force, *speed)
+    limits = c.usage(ActuatorLimits, args.max_torque, args.max_force, *speed)
+    for flag, name in (("--out", args.out), ("--plot", args.plot)):
+        if name is not None and not name.strip():
+            raise c.UsageError(f"{flag} is empty; give a file name")
     plot = _figure_path(args)
     if args.out is not None:
         c.check_out_file(args.out)
+        if Path(args.out).suffix.lower() in (".parquet", ".pq"):
+            from rprs.dynamics.trajectory import _require_pyarrow
+
+            c.usage(_require_pyarrow, f"--out {args.out}")
         if plot is not None and plot.resolve() == Path(args.out).resolve():
-            raise c.UsageError(f"--out {args.out} is the trajectory file; give it a .csv or .parquet name")
+            raise c.UsageError(
+                f"--out {args.out} and --plot {args.plot} are the same file: the trajectory and its figure "
+                "need two names"
+            )
     if plot is not None:
         c.check_out_file(plot)
+        if plot.suffix.lower().lstrip(".") not in FIGURE_FORMATS:
+            shown = ", ".join(f".{f}" for f in FIGURE_FORMATS)
+            raise c.UsageError(f"--plot {plot}: the suffix names the figure's format; give one of {shown}")
     path = _path(args)
     geom, kg = c.geometry(args), c.payload_kg(args)
     shown = f"the {args.path}" if args.path is not None else (args.trajectory or args.poses)
@@ -139,19 +170,28 @@ def run(args) -> int:
         )
     payload = res.as_dict() | {"design": args.design, "payload_kg": kg, "meets_bounds": meets, "tolerance": RTOL}
     lines = _report(res, what, ACTIVE, RTOL)
+    reach = None  # the reach certificate of the trajectory as written, read back
     if args.out is not None:
-        from rprs.dynamics.trajectory import write_trajectory
-
-        sm = res.samples
-        code = c.write_out(
-            args, lambda f: write_trajectory(f, sm.t, sm.mu, sm.dmu, sm.ddmu), meets, payload, lines, "out"
-        )
+        code, reach = _write_checked(args, res, geom, meets, payload, lines)
         if code is not None:
             return code
+    fits = reach is None or reach.feasible
     if plot is not None:
-        code = _write_figure(args, res, plot, meets, payload, lines)
+        code = _write_figure(args, res, plot, meets and fits, payload, lines)
         if code is not None:
             return code
+    if reach is not None and not reach.feasible:
+        broken = ", ".join(f"{n} (worst margin {reach.worst[n].margin:.3g})" for n in reach.broken)
+        if reach.crossings:
+            broken = ", ".join(x for x in (broken, f"{len(reach.crossings)} singularity crossing(s)") if x)
+        payload |= {"feasible": False, "reason": "the written trajectory leaves the reach limits"}
+        payload["reach"] = reach.as_dict()
+        message = (
+            f"the retimed trajectory, read back from its {len(res.samples)} samples, breaks the reach limits of "
+            f"design {args.design} between them: {broken}; the path itself has too little margin"
+        )
+        why = "the IK is undefined there (the link cannot reach or a joint is on the axis)"
+        return c.fail(args, payload, message, reasons={"worst": why})
     if not meets:
         worst = max(payload["peak_over_bound"].items(), key=lambda kv: kv[1])
         message = (
@@ -161,6 +201,39 @@ def run(args) -> int:
         return c.fail(args, payload, message)
     c.emit(args, payload, "\n".join(lines))
     return c.OK
+
+
+def _write_checked(args, res, geom, meets: bool, payload: dict, lines: list):
+    """Write --out, read it back and certify it with the reach limits: (exit code or None, its Report).
+
+    What is written goes to --out only if it meets the bounds and the trajectory read back from it (the
+    interpolant through the samples) meets every reach limit; else under ``incomplete_name(--out)``.
+    """
+    from rprs.design.task import PathTask
+    from rprs.dynamics.trajectory import read_trajectory, write_trajectory
+    from rprs.files import staged_result
+
+    sm = res.samples
+    report = None
+    try:
+        with staged_result(args.out) as st:
+            write_trajectory(st.tmp, sm.t, sm.mu, sm.dmu, sm.ddmu)
+            report = PathTask(read_trajectory(st.tmp)).certify(geom, c.limits(args))
+            st.complete = meets and report.feasible
+    except OSError as e:
+        error = f"could not write {args.out}: {e.strerror or e}"
+        c.emit(args, {"ok": False, "error": error, **payload}, "\n".join(lines))
+        c.say(args, error)
+        return c.INTERNAL, report
+    if st.complete:
+        payload["out"] = str(st.path)
+        lines.append(f"wrote {st.path}")
+    else:
+        payload["out"] = None
+        payload["out_null_reason"] = "the run did not succeed, so it replaced no earlier result; see incomplete_out"
+        payload["incomplete_out"] = str(st.path)
+        c.say(args, f"{args.out} was not replaced: what the run has is in {st.path}")
+    return None, report
 
 
 def _write_figure(args, res, plot, meets: bool, payload: dict, lines: list) -> int | None:
@@ -173,7 +246,7 @@ def _write_figure(args, res, plot, meets: bool, payload: dict, lines: list) -> i
     fig = res.figure()
     try:
         with staged(target) as tmp:
-            fig.savefig(tmp, dpi=120, format="png")
+            fig.savefig(tmp, dpi=120, format=plot.suffix.lower().lstrip("."))
     except OSError as e:
         error = f"could not write {target}: {e.strerror or e}"
         c.emit(args, {"ok": False, "error": error, **payload}, "\n".join(lines))
