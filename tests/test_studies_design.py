@@ -37,6 +37,7 @@ def front(tmp_path_factory):
     return out, _run("pareto", out)
 
 
+@pytest.mark.slow  # a whole study, if at its quick budget: about a minute with its fixture
 def test_task_design_writes_its_files_and_states_its_numbers(task_design):
     out, r = task_design
     assert {f.name for f in out.iterdir()} == {
@@ -59,6 +60,7 @@ def test_task_design_writes_its_files_and_states_its_numbers(task_design):
     assert np.allclose(fr.size_m, fr.r_m + fr.l_m + fr.d_max_m)
 
 
+@pytest.mark.slow  # a whole study, if at its quick budget: about a minute with its fixture
 def test_the_union_design_is_certified_for_both_paths_and_said_so(task_design):
     out, r = task_design
     g = Geometry.load(out / "task_design_union.json")
@@ -70,6 +72,7 @@ def test_the_union_design_is_certified_for_both_paths_and_said_so(task_design):
     assert g.size < W3.size
 
 
+@pytest.mark.slow  # a whole study, if at its quick budget: about a minute with its fixture
 def test_table4_on_the_certified_design_has_no_crossing_and_paper_w3_has_the_papers(task_design):
     out, r = task_design
     df = pd.read_csv(out / "task_design_table4.csv")
@@ -105,6 +108,7 @@ def test_table4_on_the_certified_design_has_no_crossing_and_paper_w3_has_the_pap
         assert f"the peaks are at most {peaks}" in md
 
 
+@pytest.mark.slow  # a whole study, if at its quick budget: about a minute with its fixture
 def test_pareto_fronts_are_certified_nondominated_and_their_prose_is_their_numbers(front):
     out, r = front
     assert {f.name for f in out.iterdir()} == {"pareto.csv", "pareto.md", "pareto_front.png"}
