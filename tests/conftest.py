@@ -99,3 +99,19 @@ def study(name, *args, env=None, timeout=900):
 def errors(r) -> list[str]:
     """The lines of stderr that report the outcome: not the once-only warnings, not compile notices."""
     return [x for x in r.stderr.splitlines() if x.strip() and ": warning:" not in x and "compiling" not in x]
+
+
+def push_out_path(amplitude: float = 0.5):
+    """A 10 s path that pushes P out along +x from (0, 0, 0.15) m: leg 1's joint (at +x on the platform) runs
+    out of stroke, and the guard stops a run near 5 s (amplitude 0.5 m)."""
+    from rprs.control import Sampled
+
+    t = np.arange(0, 10001) * 1e-3
+    c = 3 * (t / 10) ** 2 - 2 * (t / 10) ** 3
+    dc = 6 * t / 100 - 6 * t**2 / 1000
+    ddc = 6 / 100 - 12 * t / 1000
+    mu = np.zeros((len(t), 6))
+    mu[:, 0], mu[:, 2] = amplitude * c, 0.15
+    dmu, ddmu = np.zeros_like(mu), np.zeros_like(mu)
+    dmu[:, 0], ddmu[:, 0] = amplitude * dc, amplitude * ddc
+    return Sampled(mu, dmu, ddmu)

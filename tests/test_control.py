@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import VP, W3
+from conftest import VP, W3, push_out_path
 from rprs.control import Circle, Disturbances, Gains, Polygon, Sampled, simulate
 from rprs.control.disturbances import Noise
 from rprs.dynamics import kinematics as kin
@@ -174,21 +174,8 @@ def test_to_pandas_and_to_csv(tmp_path):
     assert not list(f.parent.glob(".*"))  # no temporary left
 
 
-def _push_out(amplitude):
-    """A path that pushes P out along +x: leg 1's joint (at +x on the platform) runs out of stroke."""
-    t = np.arange(0, 10001) * 1e-3
-    c = 3 * (t / 10) ** 2 - 2 * (t / 10) ** 3
-    dc = 6 * t / 100 - 6 * t**2 / 1000
-    ddc = 6 / 100 - 12 * t / 1000
-    mu = np.zeros((len(t), 6))
-    mu[:, 0], mu[:, 2] = amplitude * c, 0.15
-    dmu, ddmu = np.zeros_like(mu), np.zeros_like(mu)
-    dmu[:, 0], ddmu[:, 0] = amplitude * dc, amplitude * ddc
-    return Sampled(mu, dmu, ddmu)
-
-
 def test_guard_stops_an_impossible_path_with_leg_and_limit():
-    r = simulate(_push_out(0.5), "ctc", disturbances=Disturbances.off())
+    r = simulate(push_out_path(0.5), "ctc", disturbances=Disturbances.off())
     assert not r.completed
     assert r.stop is not None and r.t is not None and r.mu is not None  # stopped; kept in memory
     assert r.stop.leg == 1 and "stroke end stop: d > d_max" in r.stop.limit

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import ROOT, errors, rprs, strict_json
+from conftest import ROOT, errors, push_out_path, rprs, strict_json
 from rprs import files, runtime
 from rprs.files import RefusedTarget, incomplete_name, staged, staged_dir
 
@@ -179,21 +179,6 @@ def test_sigterm_at_any_moment_of_simulate_exits_130_and_keeps_the_earlier_csv(t
 # ----------------------------------------------------------------------------- a run that does not succeed
 
 
-def _push_out(amplitude=0.5):
-    """A path that pushes P out along +x until leg 1 runs out of stroke (the guard stops it near 5 s)."""
-    from rprs.control import Sampled
-
-    t = np.arange(0, 10001) * 1e-3
-    c = 3 * (t / 10) ** 2 - 2 * (t / 10) ** 3
-    dc = 6 * t / 100 - 6 * t**2 / 1000
-    ddc = 6 / 100 - 12 * t / 1000
-    mu = np.zeros((len(t), 6))
-    mu[:, 0], mu[:, 2] = amplitude * c, 0.15
-    dmu, ddmu = np.zeros_like(mu), np.zeros_like(mu)
-    dmu[:, 0], ddmu[:, 0] = amplitude * dc, amplitude * ddc
-    return Sampled(mu, dmu, ddmu)
-
-
 @pytest.mark.parametrize("streamed", [True, False])
 def test_a_guard_stopped_run_leaves_the_earlier_csv_and_its_rows_beside_it(tmp_path, streamed):
     import pandas as pd
@@ -202,7 +187,7 @@ def test_a_guard_stopped_run_leaves_the_earlier_csv_and_its_rows_beside_it(tmp_p
 
     out = tmp_path / "run.csv"
     out.write_text("earlier result\n")
-    r = simulate(_push_out(), "ctc", disturbances=Disturbances.off(), out=out if streamed else None)
+    r = simulate(push_out_path(), "ctc", disturbances=Disturbances.off(), out=out if streamed else None)
     assert not r.completed
     if not streamed:
         r.csv = str(r.to_csv(out))

@@ -74,13 +74,19 @@ def put_in_place(src, path) -> Path:
     swallowed somewhere, see ``rprs.runtime``): an interrupted run never replaces an earlier result.
     It may still leave what it has under an incomplete name (``incomplete_name``).
     """
+    _refuse_after_interrupt(path)
+    refuse_special(path)
+    os.replace(src, path)
+    return Path(path)
+
+
+def _refuse_after_interrupt(path) -> None:
+    """KeyboardInterrupt after an interrupt (even one swallowed somewhere): what was written is no result, and
+    replaces nothing, unless ``path`` is named as incomplete."""
     from rprs.runtime import interrupted
 
     if interrupted() and not is_incomplete_name(path):
         raise KeyboardInterrupt("interrupted: the result is not complete")
-    refuse_special(path)
-    os.replace(src, path)
-    return Path(path)
 
 
 @dataclass
@@ -180,10 +186,7 @@ def staged_dir(path) -> Iterator[Path]:
         tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
         yield tmp
         os.chmod(tmp, 0o777 & ~_umask())
-        from rprs.runtime import interrupted
-
-        if interrupted() and not is_incomplete_name(path):  # swallowed in the block: the folder is no result
-            raise KeyboardInterrupt("interrupted: the result is not complete")
+        _refuse_after_interrupt(path)
         refuse_special(path)
         if not path.exists():
             os.rename(tmp, path)
