@@ -21,8 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rprs.dynamics.kinematics import ik, ik_expr, leg_coordinates, omega_body, rotation, rotation_sx
+from rprs.dynamics.kinematics import ik, joint_point_offsets
 from rprs.dynamics.params import TABLE2, Geometry, Inertia
+from rprs.dynamics.pose import casadi_ops, omega_body, rotation, rotation_sx
+from rprs.dynamics.robots.rprs import ROBOT, SymbolicGeometry
 from rprs.runtime import memo, warn_once
 
 from .plants import Chunk, LawInputs
@@ -232,8 +234,9 @@ def phi_map(geom: Geometry):
 
     mu, dmu = ca.SX.sym("mu", 6), ca.SX.sym("dmu", 6)
     parts = ca.vertsplit(mu)
-    q = ca.vertcat(*ik_expr(parts, geom))
-    phis = ca.vertcat(*[ca.asin(h / geom.l) for _, _, h in leg_coordinates(parts, geom)])
+    q = ROBOT.ik_sx(mu, SymbolicGeometry(ca.DM(geom.vector()), geom.psi))
+    offsets = joint_point_offsets(parts[3], parts[4], parts[5], geom.r, geom.psi, casadi_ops())
+    phis = ca.vertcat(*[ca.asin((mu[2] + off[2] - geom.delta) / geom.l) for off in offsets])
     w_body = omega_body(rotation_sx(mu[3], mu[4], mu[5]), mu, dmu)
     rates = ca.vertcat(ca.jacobian(q, mu) @ dmu, ca.jacobian(phis, mu) @ dmu, dmu[:3], w_body)
     f = ca.Function("phi", [mu], [ca.jacobian(rates, dmu)])

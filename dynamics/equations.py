@@ -1,29 +1,32 @@
-"""Task-space equations of motion of the 3-RPRS (SPEC sections 2-3), built once in CasADi.
+"""Task-space equations of motion of any robot (SPEC sections 2-3), built once in CasADi.
 
-Three formulations, each its own path through the code:
+A robot (``rprs.dynamics.robot``) gives its IK and its bodies; this module builds the rest
+the same way for every robot. Two generic formulations, each its own path through the code:
 
-- ``"lagrange"``: T and V summed over the ten bodies; M = d^2T/dmu_dot^2,
+- ``"lagrange"``: T and V summed over the robot's bodies; M = d^2T/dmu_dot^2,
   C mu_dot = d(M mu_dot)/dmu mu_dot - dT/dmu, g = dV/dmu.
 - ``"newton-euler"``: projected Newton-Euler (Kane). Every energy term is a
   "particle" x(mu) of mass m, so M = sum m J_x^T J_x and the bias is
-  sum m J_x^T (J_x_dot mu_dot), plus the platform's rotation,
-  J_w^T (I (J_w_dot mu_dot) + w x I w).
-- ``"leg-space"`` (the default, the fastest): the same projection taken through the
-  spherical joints, each leg a 3-DOF system in its joint point C_i (see ``_leg_space``).
+  sum m J_x^T (J_x_dot mu_dot), plus each rotating body's J_w^T (I (J_w_dot mu_dot) + w x I w).
+
+A robot may add its own (the 3-RPRS's ``"leg-space"``, its default and the fastest).
 
 Inputs of the generated functions are
 
 - ``mu`` (6): pose [Px, Py, Pz, alpha, beta, gamma], m and rad;
 - ``dmu``, ``ddmu`` (6): its rate and acceleration, m/s, rad/s (and /s);
 - ``tau`` (6): task-space effort, N and N m (conjugate to mu);
-- ``geo`` (5): the geometry [r, l, d_max, delta, R] in m (``Geometry.vector()``);
-- ``p`` (11): masses and inertias ordered as ``params.INERTIA_FIELDS``;
-- ``fr`` (5): friction [b_rot, b_pris, fc_rot, fc_pris, v_s].
+- ``geo``: the robot's geometry vector (``geom.vector()``; the 3-RPRS's [r, l, d_max, delta, R], m);
+- ``p``: its masses and inertias, ordered as its inertia's FIELDS;
+- ``fr`` (5): friction [b_rot, b_pris, fc_rot, fc_pris, v_s], each joint taking its kind's.
 
-Geometry, inertias and friction are inputs, so one compiled library (per formulation)
-serves every design, estimate, payload and sweep: a new design costs no compile.
+Geometry, inertias and friction are inputs, so one compiled library (per robot, layout and
+formulation) serves every design, estimate, payload and sweep: a new design costs no compile.
 ``Model`` binds a library to one design, with the familiar signatures
 (``mass_matrix(mu, p)``, ``forward_dynamics(mu, dmu, tau, p, fr)``, ...).
+
+The joint efforts are rho = J^-T tau (``joint_efforts``), the one definition of rho: every
+plant reports it for the effort the law commands at the pose the step starts from.
 """
 
 from __future__ import annotations
@@ -34,9 +37,11 @@ import numpy as np
 from rprs.runtime import memo
 
 from . import codegen
-from .kinematics import _require_defined, ik_expr, joint_points, omega_body, rotation_sx
-from .params import GEOMETRY_FIELDS, INERTIA_FIELDS, PSI, Friction, G, Geometry, Inertia
+from .params import GEOMETRY_FIELDS, INERTIA_FIELDS, PSI, Friction, G, Inertia
+from .pose import omega_body
+from .robot import Robot, get, robot_of
 
+# The 3-RPRS's, kept here where its callers first found them.
 FORMULATIONS = ("lagrange", "newton-euler", "leg-space")
 DEFAULT_FORMULATION = "leg-space"
 N_GEO, N_P, N_FR = len(GEOMETRY_FIELDS), len(INERTIA_FIELDS), 5
@@ -44,21 +49,6 @@ N_GEO, N_P, N_FR = len(GEOMETRY_FIELDS), len(INERTIA_FIELDS), 5
 
 def p_len() -> int:
     return N_P
-
-
-class SymbolicGeometry:
-    """The geometry vector geo = [r, l, d_max, delta, R] as CasADi symbols, with Geometry's attributes.
-
-    The kinematics' formulas take it in place of a Geometry, so the same code builds
-    the numeric IK and the compiled model.
-    """
-
-    def __init__(self, geo, psi=PSI):
-        self.geo = geo
-        self.r, self.l, self.d_max, self.delta, self.slider_radius = (geo[i] for i in range(N_GEO))
-        self.psi = tuple(psi)
-        c, s = np.cos(np.asarray(psi)), np.sin(np.asarray(psi))  # as Geometry.attachments
-        self.attachments = [(self.r * float(ci), self.r * float(si), 0.0) for ci, si in zip(c, s)]
 
 
 def rk4_step(rate, x, h):
@@ -70,69 +60,31 @@ def rk4_step(rate, x, h):
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def _sym():
+def _sym(robot: Robot):
     return {
         "mu": ca.SX.sym("mu", 6),
         "dmu": ca.SX.sym("dmu", 6),
         "ddmu": ca.SX.sym("ddmu", 6),
         "tau": ca.SX.sym("tau", 6),
-        "geo": ca.SX.sym("geo", N_GEO),
-        "p": ca.SX.sym("p", N_P),
+        "geo": ca.SX.sym("geo", robot.n_geo),
+        "p": ca.SX.sym("p", robot.n_p),
         "fr": ca.SX.sym("fr", N_FR),
     }
 
 
-class _Bodies:
-    """Positions of every body point as expressions of mu, shared by the Lagrange and NE formulations."""
-
-    def __init__(self, geom: SymbolicGeometry, mu, p):
-        P = dict(zip(INERTIA_FIELDS, ca.vertsplit(p)))
-        self.P = P
-        q = ik_expr(ca.vertsplit(mu), geom)
-        self.q = ca.vertcat(*q)
-        self.theta, self.d = q[:3], q[3:]
-        self.C = [ca.vertcat(*c) for c in joint_points(ca.vertsplit(mu), geom)]
-        self.B = [ca.vertcat(d * ca.cos(t), d * ca.sin(t), 0) for t, d in zip(self.theta, self.d)]
-        self.D = [b + ca.vertcat(0, 0, geom.delta) for b in self.B]
-        self.mid = [(d + c) / 2 for d, c in zip(self.D, self.C)]
-        self.u = [(c - d) / geom.l for d, c in zip(self.D, self.C)]
-        self.R = rotation_sx(mu[3], mu[4], mu[5])
-        self.mu_position = mu[:3]
-        self.m_platform = P["m_p"] + P["payload"]
-        self.I_platform = ca.diag(ca.vertcat(P["I_px"], P["I_py"], P["I_pz"]))
-        # The circular slider and the linear slider both turn with theta about the base axis.
-        self.I_theta = P["m_a"] * geom.slider_radius**2 + P["I_a"] + P["I_b"]
-
-    def particles(self):
-        """(mass, point) pairs whose 1/2 m |x_dot|^2 sum to every energy term but the platform's rotation."""
-        P = self.P
-        out = [(self.I_theta, t) for t in self.theta]
-        out += [(P["m_b"], b) for b in self.B]
-        out += [(P["m_l"], m) for m in self.mid]
-        out += [(P["I_l"], u) for u in self.u]  # 1/2 I_l |u_dot|^2: a slender rod's rotation
-        out.append((self.m_platform, self.mu_position))
-        return out
-
-    def weights(self):
-        """(mass, point) pairs that gravity acts on: the links' midpoints and the platform."""
-        return [(self.P["m_l"], m) for m in self.mid] + [(self.m_platform, self.mu_position)]
-
-    def potential(self):
-        return G * sum(m * x[2] for m, x in self.weights())
-
-
-def _energies(b: _Bodies, mu, dmu):
-    """Kinetic and potential energy T(mu, mu_dot), V(mu) of the ten bodies."""
+def _energies(b, mu, dmu):
+    """Kinetic and potential energy T(mu, mu_dot), V(mu) of a robot's bodies."""
     T = 0
     for m, x in b.particles():
         v = ca.jtimes(x, mu, dmu)
         T += 0.5 * m * ca.dot(v, v)
-    w = omega_body(b.R, mu, dmu)
-    T += 0.5 * ca.dot(w, b.I_platform @ w)
-    return T, b.potential()
+    for R, I in b.rotations():
+        w = omega_body(R, mu, dmu)
+        T += 0.5 * ca.dot(w, I @ w)
+    return T, G * sum(m * x[2] for m, x in b.weights())
 
 
-def _lagrange(b: _Bodies, mu, dmu):
+def _lagrange(b, mu, dmu):
     T, V = _energies(b, mu, dmu)
     M = ca.hessian(T, dmu)[0]
     g = ca.gradient(V, mu)
@@ -141,7 +93,7 @@ def _lagrange(b: _Bodies, mu, dmu):
     return T, V, M, g, Cdmu
 
 
-def _newton_euler(b: _Bodies, mu, dmu):
+def _newton_euler(b, mu, dmu):
     M = ca.SX.zeros(6, 6)
     bias = ca.SX.zeros(6)
     g = ca.SX.zeros(6)
@@ -151,86 +103,47 @@ def _newton_euler(b: _Bodies, mu, dmu):
         bias += m * (Jx.T @ ca.jtimes(Jx @ dmu, mu, dmu))
     for m, x in b.weights():
         g += m * G * ca.jacobian(x[2], mu).T
-    w = omega_body(b.R, mu, dmu)
-    Jw = ca.jacobian(w, dmu)
-    I = b.I_platform
-    M += Jw.T @ I @ Jw
-    bias += Jw.T @ (I @ ca.jtimes(Jw @ dmu, mu, dmu) + ca.cross(w, I @ w))
-    return M, g, bias
-
-
-def _leg_space(geom: SymbolicGeometry, mu, dmu, p):
-    """Projected through the spherical joints: each leg is a 3-DOF system in its joint point C_i.
-
-    A leg's three bodies depend on mu only through C_i, so its inertia M_i(C) (3 x 3), bias
-    b_i(C, C_dot) and weight come from derivatives in 3 coordinates, not 6. With
-    C_i = P + R c_i and G_i = dC_i/dmu: M = sum G_i^T M_i G_i + platform, and the bias is
-    sum G_i^T (M_i G_dot_i mu_dot + b_i) + the platform's.
-    """
-    P = dict(zip(INERTIA_FIELDS, ca.vertsplit(p)))
-    c, cd = ca.SX.sym("C", 3), ca.SX.sym("C_dot", 3)
-    I_theta = P["m_a"] * geom.slider_radius**2 + P["I_a"] + P["I_b"]
-    M = ca.SX.zeros(6, 6)
-    bias = ca.SX.zeros(6)
-    g = ca.SX.zeros(6)
-    # A leg in its own coordinates C (eqs. 4-7 in terms of C); the same for all three.
-    rho = ca.sqrt(c[0] ** 2 + c[1] ** 2)
-    theta = ca.atan2(c[1], c[0])
-    h = c[2] - geom.delta
-    d = ca.sqrt(geom.l**2 - h * h) + rho
-    B = ca.vertcat(d * c[0] / rho, d * c[1] / rho, 0)
-    D = B + ca.vertcat(0, 0, geom.delta)
-    Mleg, bleg = ca.SX.zeros(3, 3), ca.SX.zeros(3)
-    for m, x in [(I_theta, theta), (P["m_b"], B), (P["m_l"], (D + c) / 2), (P["I_l"], (c - D) / geom.l)]:
-        Jx = ca.jacobian(x, c)
-        Mleg += m * (Jx.T @ Jx)
-        bleg += m * (Jx.T @ ca.jtimes(Jx @ cd, c, cd))
-    leg = ca.Function("leg", [c, cd, p, geom.geo], [Mleg, bleg])
-    R = rotation_sx(mu[3], mu[4], mu[5])
-    for cp in geom.attachments:
-        Ci = mu[:3] + R @ ca.vertcat(*cp)
-        Gi = ca.jacobian(Ci, mu)
-        Gdot_dmu = ca.jtimes(Gi @ dmu, mu, dmu)
-        Mi, bi = leg(Ci, Gi @ dmu, p, geom.geo)
-        M += Gi.T @ Mi @ Gi
-        bias += Gi.T @ (Mi @ Gdot_dmu + bi)
-        g += Gi.T @ ca.vertcat(0, 0, P["m_l"] * G / 2)  # the link's midpoint rises at half C_z's rate
-    m_p = P["m_p"] + P["payload"]
-    M[:3, :3] += m_p * ca.SX.eye(3)
-    g[2] += m_p * G
-    w = omega_body(R, mu, dmu)
-    Jw = ca.jacobian(w, dmu)
-    I = ca.diag(ca.vertcat(P["I_px"], P["I_py"], P["I_pz"]))
-    M += Jw.T @ I @ Jw
-    bias += Jw.T @ (I @ ca.jtimes(Jw @ dmu, mu, dmu) + ca.cross(w, I @ w))
+    for R, I in b.rotations():
+        w = omega_body(R, mu, dmu)
+        Jw = ca.jacobian(w, dmu)
+        M += Jw.T @ I @ Jw
+        bias += Jw.T @ (I @ ca.jtimes(Jw @ dmu, mu, dmu) + ca.cross(w, I @ w))
     return M, g, bias
 
 
 @memo
-def symbolic_functions(formulation: str = DEFAULT_FORMULATION, psi=PSI) -> dict[str, ca.Function]:
-    """Build, once per formulation (and joint layout psi), the named SX Functions of the model."""
-    if formulation not in FORMULATIONS:
-        raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
-    io = _sym()
+def symbolic_functions(formulation: str | None = None, layout=PSI, robot: str = "rprs") -> dict[str, ca.Function]:
+    """Build, once per robot, layout and formulation, the named SX Functions of the model.
+
+    ``layout`` is the robot's structural part that is not in the geometry vector
+    (``geom.layout``: the 3-RPRS's joint angles psi).
+    """
+    rob = get(robot)
+    formulation = rob.default_formulation if formulation is None else formulation
+    if formulation not in rob.formulations:
+        raise ValueError(f"formulation must be one of {rob.formulations}, got {formulation!r}")
+    io = _sym(rob)
     mu, dmu, ddmu, tau, geo, p, fr = (io[k] for k in ("mu", "dmu", "ddmu", "tau", "geo", "p", "fr"))
-    geom = SymbolicGeometry(geo, psi)
-    b = _Bodies(geom, mu, p)
-    q, J = b.q, ca.jacobian(b.q, mu)
+    geom = rob.symbolic_geometry(geo, layout)
+    b = rob.bodies(geom, mu, p)
+    q = rob.ik_sx(mu, geom)
+    J = ca.jacobian(q, mu)
     if formulation == "lagrange":
         T, V, M, g, Cdmu = _lagrange(b, mu, dmu)
-    elif formulation == "leg-space":
-        M, g, Cdmu = _leg_space(geom, mu, dmu, p)
-        T, V = _energies(b, mu, dmu)
-    else:
+    elif formulation == "newton-euler":
         M, g, Cdmu = _newton_euler(b, mu, dmu)
         T, V = _energies(b, mu, dmu)  # energies are not part of the NE path's dynamics
+    else:
+        M, g, Cdmu = rob.formulation(formulation, geom, mu, dmu, p)
+        T, V = _energies(b, mu, dmu)
     M = 0.5 * (M + M.T)  # exact in exact arithmetic; removes rounding asymmetry
     # Christoffel-built C: C_kj = 1/2 sum_i (dM_kj/dmu_i + dM_ki/dmu_j - dM_ij/dmu_k) dmu_i.
     dMdmu = ca.jacobian(M @ dmu, mu)
     Cmat = 0.5 * (ca.jtimes(M, mu, dmu) + dMdmu - dMdmu.T)
     qdot = J @ dmu
-    visc = ca.vertcat(fr[0], fr[0], fr[0], fr[1], fr[1], fr[1])
-    coul = ca.vertcat(fr[2], fr[2], fr[2], fr[3], fr[3], fr[3])
+    revolute = [k == "revolute" for k in rob.kinds]
+    visc = ca.vertcat(*[fr[0] if r else fr[1] for r in revolute])
+    coul = ca.vertcat(*[fr[2] if r else fr[3] for r in revolute])
     f = J.T @ (visc * qdot + coul * ca.tanh(qdot / fr[4]))
     ddmu_fd = ca.solve(M, tau - Cdmu - f - g)
     rho = ca.solve(J.T, tau)
@@ -269,23 +182,39 @@ class Library:
     functions : dict of name -> casadi.Function, compiled (or the SX ones on the VM)
     symbolic : the same as SX Functions, for composing larger graphs
     compiled : whether ``functions`` run compiled C
+    robot : the robot's name
     """
 
-    def __init__(self, formulation: str = DEFAULT_FORMULATION, psi=PSI, compiled: bool = True):
-        self.formulation, self.psi = formulation, tuple(psi)
-        self.symbolic = symbolic_functions(formulation, self.psi)
+    def __init__(self, formulation: str | None = None, layout=PSI, compiled: bool = True, robot: str = "rprs"):
+        rob = get(robot)
+        self.robot = rob.name
+        self.formulation = rob.default_formulation if formulation is None else formulation
+        self.layout = tuple(layout)
+        self.symbolic = symbolic_functions(self.formulation, self.layout, rob.name)
         self.functions = dict(self.symbolic)
         self.compiled = False
         if compiled:
-            lib = codegen.compile_library(list(self.symbolic.values()), f"rprs_model_{formulation.replace('-', '_')}")
+            prefix = "rprs_model" if rob.name == "rprs" else f"rprs_{rob.name}_model"
+            lib = codegen.compile_library(
+                list(self.symbolic.values()), f"{prefix}_{self.formulation.replace('-', '_')}"
+            )
             self.compiled = lib[0] is not self.symbolic[lib[0].name()]
             self.functions = dict(zip(self.symbolic, lib))
 
+    @property
+    def psi(self):
+        return self.layout
+
 
 @memo
-def library(formulation: str = DEFAULT_FORMULATION, psi=PSI, compiled: bool = True) -> Library:
-    """The Library of a formulation, built (and compiled) once per process."""
-    return Library(formulation, psi, compiled)
+def library(formulation: str | None = None, layout=PSI, compiled: bool = True, robot: str = "rprs") -> Library:
+    """The Library of a robot's formulation, built (and compiled) once per process."""
+    return Library(formulation, tuple(layout), compiled, robot)
+
+
+def library_of(geom, formulation: str | None = None, compiled: bool = True) -> Library:
+    """The Library that serves a design (any robot's geometry)."""
+    return library(formulation, geom.layout, compiled, robot_of(geom).name)
 
 
 def bind_geometry(f: ca.Function, geo) -> ca.Function:
@@ -324,10 +253,11 @@ class Model:
     through ``m.require_defined(mu)`` first: it raises ReachError, naming the leg and the limit.
     """
 
-    def __init__(self, geom: Geometry, formulation: str = DEFAULT_FORMULATION, compiled: bool = True):
+    def __init__(self, geom, formulation: str | None = None, compiled: bool = True):
         self.geometry = geom
-        self.formulation = formulation
-        self.library = library(formulation, geom.psi, compiled)
+        self.robot = robot_of(geom)
+        self.library = library_of(geom, formulation, compiled)
+        self.formulation = self.library.formulation
         self.geo = geom.vector()
         self.functions = {n: bind_geometry(f, self.geo) for n, f in self.library.functions.items()}
 
@@ -347,8 +277,9 @@ class Model:
         Raises ReachError, naming the pose, the leg and the limit, where a link cannot reach or a
         spherical joint is on the axis (the Functions would return NaN there).
         """
-        _require_defined(mu, self.geometry, "the model")
-        return np.asarray(mu, dtype=float)
+        mu = np.asarray(mu, dtype=float)
+        self.robot.require_defined(mu, self.geometry, "the model")
+        return mu
 
     def rk4(self, h: float, steps: int, hold_gravity: bool = False) -> ca.Function:
         """Open-loop RK4 over ``steps`` steps of ``h`` s, as one Function.
@@ -357,7 +288,8 @@ class Model:
         under a constant effort tau, plus g(mu) when ``hold_gravity`` (a weightless robot).
         """
         fd, grav = self.functions["forward_dynamics"], self.functions["gravity"]
-        x, tau, p, fr = ca.MX.sym("x", 12), ca.MX.sym("tau", 6), ca.MX.sym("p", N_P), ca.MX.sym("fr", N_FR)
+        n_p = self.robot.n_p
+        x, tau, p, fr = ca.MX.sym("x", 12), ca.MX.sym("tau", 6), ca.MX.sym("p", n_p), ca.MX.sym("fr", N_FR)
 
         def rate(x):
             mu, dmu = x[:6], x[6:]
@@ -373,7 +305,7 @@ class Model:
         )
 
     @staticmethod
-    def p(inertia: Inertia = Inertia()) -> np.ndarray:
+    def p(inertia=Inertia()) -> np.ndarray:
         """The parameter vector of an Inertia, with the once-only rigid-body warning."""
         inertia.warn_if_not_rigid()
         return inertia.vector()
@@ -384,7 +316,7 @@ class Model:
 
 
 @memo
-def model(geom: Geometry, formulation: str = DEFAULT_FORMULATION, compiled: bool = True) -> Model:
+def model(geom, formulation: str | None = None, compiled: bool = True) -> Model:
     """The Model of a design, bound once per process; every design shares one compiled library."""
     return Model(geom, formulation, compiled)
 
@@ -396,8 +328,8 @@ __all__ = [
     "library",
     "Model",
     "model",
+    "library_of",
     "symbolic_functions",
     "bind_geometry",
     "rk4_step",
-    "SymbolicGeometry",
 ]

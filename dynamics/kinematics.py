@@ -16,11 +16,23 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from types import SimpleNamespace
 
 import numpy as np
 
 from .params import PSI, Geometry, GeometryBatch, ReachLimits
+from .pose import (  # noqa: F401  (eq. 2 and the reach errors, re-exported here where they were first)
+    MATH,
+    NUMPY,
+    PLATFORM_LIMIT,
+    ReachError,
+    Violation,
+    as_poses,
+    home,
+    omega_body,
+    rotation,
+    rotation_entries,
+    rotation_sx,
+)
 
 LIMIT_NAMES = ("elevation", "clearance", "stroke", "singularity")
 # Per-leg and per-pose margins that ``margins`` returns, and the limit each belongs to.
@@ -34,95 +46,7 @@ MARGIN_KEYS = {
 }
 
 
-def _ops(x):
-    """numpy functions for numbers and arrays, CasADi's for its symbols (imported only then)."""
-    if type(x).__module__.startswith("casadi"):
-        import casadi as ca
-
-        return SimpleNamespace(cos=ca.cos, sin=ca.sin, atan2=ca.atan2, sqrt=ca.sqrt)
-    return NUMPY
-
-
-def rotation_entries(alpha, beta, gamma):
-    """Eq. 2, R = Rz(alpha) Ry(beta) Rx(gamma), as a 3x3 nested list of entries."""
-    o = _ops(alpha)
-    ca_, sa = o.cos(alpha), o.sin(alpha)
-    cb, sb = o.cos(beta), o.sin(beta)
-    cg, sg = o.cos(gamma), o.sin(gamma)
-    return [
-        [ca_ * cb, ca_ * sb * sg - sa * cg, ca_ * sb * cg + sa * sg],
-        [sa * cb, sa * sb * sg + ca_ * cg, sa * sb * cg - ca_ * sg],
-        [-sb, cb * sg, cb * cg],
-    ]
-
-
-def rotation_sx(alpha, beta, gamma):
-    """Eq. 2 as a CasADi 3 x 3 matrix of expressions."""
-    import casadi as ca
-
-    R = ca.SX(3, 3)
-    for i, row in enumerate(rotation_entries(alpha, beta, gamma)):
-        for j, e in enumerate(row):
-            R[i, j] = e
-    return R
-
-
-def omega_body(R, x, xdot):
-    """Body angular velocity (R^T R_dot)^vee of a rotation R(x) moving with rate xdot (CasADi)."""
-    import casadi as ca
-
-    W = R.T @ ca.jtimes(R, x, xdot)
-    return ca.vertcat(W[2, 1], W[0, 2], W[1, 0])
-
-
-def joint_points(mu, geom):
-    """Spherical joints C_i = R C_i^P + P (eq. 3).
-
-    Parameters
-    ----------
-    mu : sequence of six entries (numpy arrays that broadcast, or CasADi scalars)
-        Pose [Px, Py, Pz, alpha, beta, gamma], m and rad.
-    geom : Geometry, or any object with ``attachments`` (rows of C_i^P), ``l`` and ``delta``
-        (the compiled model passes one whose entries are CasADi symbols).
-
-    Returns
-    -------
-    list of three (Cx, Cy, Cz) tuples, one a leg.
-    """
-    px, py, pz, a, b, c = (mu[k] for k in range(6))
-    R = rotation_entries(a, b, c)
-    points = []
-    for cx, cy, _ in geom.attachments:
-        points.append(tuple(R[j][0] * cx + R[j][1] * cy + p for j, p in enumerate((px, py, pz))))
-    return points
-
-
-def leg_coordinates(mu, geom):
-    """Per-leg theta, rho, h = C_z - delta for every leg (the parts eqs. 4-5 are built of)."""
-    o = _ops(mu[0])
-    out = []
-    for cx, cy, cz in joint_points(mu, geom):
-        out.append((o.atan2(cy, cx), o.sqrt(cx * cx + cy * cy), cz - geom.delta))
-    return out
-
-
-def ik_expr(mu, geom):
-    """IK as CasADi-friendly expressions: q = [theta_1..3, d_1..3] (eqs. 4-5)."""
-    o = _ops(mu[0])
-    legs = leg_coordinates(mu, geom)
-    thetas = [theta for theta, _, _ in legs]
-    ds = [o.sqrt(geom.l**2 - h * h) + rho for _, rho, h in legs]
-    return thetas + ds
-
-
-# ----------------------------------------------------------------------------- numpy, vectorised
-
-
-def _as_poses(mu) -> np.ndarray:
-    mu = np.asarray(mu, dtype=float)
-    if mu.shape[-1:] != (6,):
-        raise ValueError(f"a pose has six entries [Px, Py, Pz, alpha, beta, gamma]; got shape {mu.shape}")
-    return mu
+_as_poses = as_poses
 
 
 def _batch(geom) -> tuple[GeometryBatch, bool]:
@@ -136,22 +60,27 @@ def _batch(geom) -> tuple[GeometryBatch, bool]:
     raise TypeError(f"expected a Geometry or a GeometryBatch, got {type(geom).__name__}")
 
 
-def rotation(angles) -> np.ndarray:
-    """Rotation matrices of eq. 2 for angles (..., 3) -> (..., 3, 3)."""
-    a = np.asarray(angles, dtype=float)
-    rows = rotation_entries(a[..., 0], a[..., 1], a[..., 2])
-    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
-
-
-# Numbers for the kernel: Python floats (one pose, a few microseconds) or numpy arrays (many at once).
-MATH = SimpleNamespace(cos=math.cos, sin=math.sin, sqrt=math.sqrt, atan2=math.atan2, pos=lambda x: max(x, 0.0))
-NUMPY = SimpleNamespace(cos=np.cos, sin=np.sin, sqrt=np.sqrt, atan2=np.arctan2, pos=lambda x: np.maximum(x, 0.0))
-
-
 @functools.lru_cache(maxsize=64)
 def _units(psi) -> tuple:
     """(cos psi_i, sin psi_i) of every leg: C_i^P = r u_i."""
     return tuple((math.cos(p), math.sin(p)) for p in psi)
+
+
+def leg_of_point(cx, cy, cz, l2, delta, o=NUMPY):
+    """Eqs. 4-5 of one leg from its spherical joint C = (cx, cy, cz): theta, rho, h = C_z - delta, w2 = l^2 - h^2.
+
+    The one text of a leg's IK: d = rho + sqrt(w2) (the link leans inward). ``l2`` is l^2.
+    """
+    h = cz - delta
+    return o.atan2(cy, cx), o.sqrt(cx * cx + cy * cy), h, l2 - h * h
+
+
+def joint_point_offsets(alpha, beta, gamma, r, psi, o=NUMPY):
+    """R C_i^P of every leg (eq. 3 less P), as three (x, y, z) tuples: C_i^P = r (cos psi_i, sin psi_i, 0)."""
+    ca, sa, cb, sb, cc, sc = o.cos(alpha), o.sin(alpha), o.cos(beta), o.sin(beta), o.cos(gamma), o.sin(gamma)
+    r0 = (ca * cb, sa * cb, -sb)
+    r1 = (ca * sb * sc - sa * cc, sa * sb * sc + ca * cc, cb * sc)
+    return [tuple(r * (r0[k] * ux + r1[k] * uy) for k in range(3)) for ux, uy in _units(tuple(psi))]
 
 
 def leg_kernel(mu, r, l, delta, psi, o=NUMPY, jac: bool = True, lean=(1.0, 1.0, 1.0)):
@@ -189,10 +118,10 @@ def leg_kernel(mu, r, l, delta, psi, o=NUMPY, jac: bool = True, lean=(1.0, 1.0, 
     thetas, rhos, hs, w2s = [], [], [], []
     for i, (ux, uy) in enumerate(_units(tuple(psi))):
         ox, oy, oz = (r0[k] * ux + r1[k] * uy for k in range(3))
-        cx, cy, h = px + r * ox, py + r * oy, pz + r * oz - delta
-        rho2, w2 = cx * cx + cy * cy, l2 - h * h
-        rho = o.sqrt(rho2)
-        thetas.append(o.atan2(cy, cx))
+        cx, cy, cz = px + r * ox, py + r * oy, pz + r * oz
+        theta, rho, h, w2 = leg_of_point(cx, cy, cz, l2, delta, o)
+        rho2 = cx * cx + cy * cy
+        thetas.append(theta)
         rhos.append(rho)
         hs.append(h)
         w2s.append(w2)
@@ -272,14 +201,6 @@ def _jacobian(mu2: np.ndarray, b: GeometryBatch, lean=(1, 1, 1), legs: _Legs | N
     J = _legs(mu2, b, True, tuple(float(v) for v in lean)).J
     assert J is not None
     return J
-
-
-def home(pz) -> np.ndarray:
-    """mu_home = (0, 0, Pz, 0, 0, 0) for each height given, shape (..., 6)."""
-    pz = np.asarray(pz, dtype=float)
-    out = np.zeros(pz.shape + (6,))
-    out[..., 2] = pz
-    return out
 
 
 def home_det_constant(b: GeometryBatch) -> np.ndarray:
@@ -451,7 +372,8 @@ def ik(mu, geom: Geometry, limits: ReachLimits | None = None, check: bool = Fals
     return sol
 
 
-def _require_defined(mu, geom: Geometry, what: str) -> None:
+def require_defined(mu, geom: Geometry, what: str) -> None:
+    """Raise ReachError, naming the pose, leg and limit, where a link cannot reach or a joint is on the axis."""
     flat = _as_poses(mu).reshape(-1, 6)
     L = _legs(flat, _batch(geom)[0])
     bad = np.argwhere(~L.defined[0])
@@ -475,7 +397,7 @@ def jacobian(mu, geom: Geometry, lean=(1, 1, 1)) -> np.ndarray:
         Where a link cannot reach or a joint is on the axis: J does not exist there.
     """
     mu = _as_poses(mu)
-    _require_defined(mu, geom, "J")
+    require_defined(mu, geom, "J")
     J = _jacobian(mu.reshape(-1, 6), _batch(geom)[0], lean)[0]
     return J.reshape(mu.shape[:-1] + (6, 6))
 
@@ -491,78 +413,18 @@ def singularity_measure(mu, geom) -> np.ndarray:
     b, batched = _batch(geom)
     if batched:
         return _singularity(mu.reshape(-1, 6), b)
-    _require_defined(mu, geom, "s")
+    require_defined(mu, geom, "s")
     return _singularity(mu.reshape(-1, 6), b)[0].reshape(mu.shape[:-1])
 
 
 def ik_points(mu, geom: Geometry) -> np.ndarray:
     """Spherical joint positions C_i, shape (..., 3 legs, 3), m."""
     mu = _as_poses(mu)
-    pts = joint_points(np.moveaxis(mu, -1, 0), geom)
-    return np.stack([np.stack(p, axis=-1) for p in pts], axis=-2)
+    offsets = joint_point_offsets(mu[..., 3], mu[..., 4], mu[..., 5], geom.r, geom.psi)
+    return np.stack([np.stack([mu[..., k] + o[k] for k in range(3)], axis=-1) for o in offsets], axis=-2)
 
 
 # ----------------------------------------------------------------------------- reach limits
-
-
-PLATFORM_LIMIT = "a limit of the whole platform (the forward singularity), not of one leg"
-
-
-@dataclass(frozen=True)
-class Violation:
-    """One broken limit: which leg (None for the whole platform), which limit, value and bound."""
-
-    leg: int | None
-    limit: str
-    quantity: str
-    value: float
-    bound: float
-    unit: str
-
-    def __str__(self) -> str:
-        where = f"leg {self.leg}" if self.leg is not None else "platform"
-        side = "below" if self.kind == "min" else "above"
-        return (
-            f"{where}: {self.limit} limit broken, {self.quantity} = {_fmt(self.value, self.unit)} "
-            f"is {side} its bound {_fmt(self.bound, self.unit)}"
-        )
-
-    @property
-    def kind(self) -> str:
-        return "min" if self.value < self.bound else "max"
-
-    def as_dict(self) -> dict:
-        out = {
-            "leg": self.leg,
-            "limit": self.limit,
-            "quantity": self.quantity,
-            "value": self.value,
-            "bound": self.bound,
-            "unit": "rad" if self.unit == "deg" else self.unit,
-            "message": str(self),
-        }
-        if self.leg is None:
-            out["leg_null_reason"] = PLATFORM_LIMIT
-        return out
-
-
-def _fmt(value: float, unit: str) -> str:
-    if unit == "deg":
-        return f"{math.degrees(value):.4g} deg"
-    return f"{value:.4g} {unit}".rstrip()
-
-
-class ReachError(ValueError):
-    """A pose breaks a reach limit; ``violations`` lists every one."""
-
-    def __init__(self, violations: list[Violation], pose=None, index: int | None = None, prefix: str = ""):
-        self.violations = violations
-        self.pose = None if pose is None else np.asarray(pose, dtype=float)
-        self.index = index
-        first = violations[0]
-        self.leg, self.limit, self.value, self.bound = first.leg, first.limit, first.value, first.bound
-        where = "" if index is None else f"pose {index}: "
-        super().__init__(f"{prefix}{where}unreachable pose: " + "; ".join(str(v) for v in violations))
 
 
 @dataclass(frozen=True)

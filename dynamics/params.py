@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -90,6 +91,9 @@ class Geometry:
     psi: tuple[float, float, float] = PSI
     R: float | None = None
 
+    robot_name: ClassVar[str] = "rprs"
+    FIELDS: ClassVar[tuple[str, ...]] = GEOMETRY_FIELDS
+
     def __post_init__(self):
         for name in ("r", "l", "d_max"):
             _length(name, getattr(self, name))
@@ -110,6 +114,11 @@ class Geometry:
         """Spherical joints in the platform frame, shape (3 legs, 3), m."""
         psi = np.asarray(self.psi)
         return np.stack([self.r * np.cos(psi), self.r * np.sin(psi), np.zeros(3)], axis=1)
+
+    @property
+    def layout(self) -> tuple[float, ...]:
+        """What the compiled model takes as structure, not as input: the joint angles psi, rad."""
+        return self.psi
 
     def vector(self) -> np.ndarray:
         """The geometry vector [r, l, d_max, delta, R] that the compiled model takes, m."""
@@ -143,6 +152,12 @@ class GeometryBatch:
     d_max: np.ndarray
     delta: float = 0.0
     psi: tuple[float, float, float] = PSI
+
+    robot_name: ClassVar[str] = "rprs"
+
+    @property
+    def layout(self) -> tuple[float, ...]:
+        return self.psi
 
     @staticmethod
     def from_x(X, delta: float = 0.0, psi=PSI) -> GeometryBatch:
@@ -246,6 +261,8 @@ class Inertia:
     I_px: float = 0.2
     I_py: float = 0.02
     I_pz: float = 0.03
+
+    FIELDS: ClassVar[tuple[str, ...]] = INERTIA_FIELDS
 
     def __post_init__(self):
         # MuJoCo refuses a body without mass or inertia, and past the bounds the efforts overflow.

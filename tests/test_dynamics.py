@@ -167,19 +167,18 @@ def _per_design_mass_matrix(geom):
     """The first version's model: the geometry baked into the expressions as constants (an oracle)."""
     import casadi as ca
 
-    from rprs.dynamics import equations as eq
+    from rprs.dynamics.robots import rprs
 
-    syms = eq._sym()
-    mu, dmu, p = syms["mu"], syms["dmu"], syms["p"]
+    mu, dmu, tau = ca.SX.sym("mu", 6), ca.SX.sym("dmu", 6), ca.SX.sym("tau", 6)
+    p, geo = ca.SX.sym("p", 11), ca.SX.sym("geo", 5)
 
     class Const:  # a Geometry's numbers where the parametric model has symbols
         r, l, d_max, delta, slider_radius, psi = geom.r, geom.l, geom.d_max, geom.delta, geom.slider_radius, geom.psi
-        attachments = [tuple(float(v) for v in row) for row in geom.attachments]
-        geo = syms["geo"]
 
-    M, g, Cdmu = eq._leg_space(cast("eq.SymbolicGeometry", Const), mu, dmu, p)  # duck-typed
-    fd = ca.solve(M, syms["tau"] - Cdmu - g)
-    return ca.Function("per_design", [mu, dmu, syms["tau"], p, syms["geo"]], [M, g, Cdmu, fd])
+    Const.geo = geo
+    M, g, Cdmu = rprs.leg_space(cast("rprs.SymbolicGeometry", Const), mu, dmu, p)  # duck-typed
+    fd = ca.solve(M, tau - Cdmu - g)
+    return ca.Function("per_design", [mu, dmu, tau, p, geo], [M, g, Cdmu, fd])
 
 
 def test_geometry_as_an_input_equals_the_per_design_model(p):
@@ -201,9 +200,13 @@ def test_geometry_as_an_input_equals_the_per_design_model(p):
                 (ev(lib["mass_matrix"], mu, geo, p), M0),
                 (ev(lib["gravity"], mu, geo, p), g0),
                 (ev(lib["coriolis_dmu"], mu, dmu, geo, p), C0),
-                (ev(lib["forward_dynamics"], mu, dmu, tau, geo, p, fr), fd0),
             ):
                 assert np.abs(got - want).max() <= 1e-12 * max(np.abs(want).max(), 1e-300)
+            # A solve is judged by its backward error: M (up to cond(M) ~ 1e4 here) amplifies rounding
+            # in the accelerations, not in what they must balance.
+            ddmu = ev(lib["forward_dynamics"], mu, dmu, tau, geo, p, fr)
+            assert np.abs(M0 @ ddmu - (tau - C0 - g0)).max() <= 1e-12 * np.abs(tau - C0 - g0).max()
+            assert np.abs(ddmu - fd0).max() <= 1e-15 * np.linalg.cond(M0) * np.abs(fd0).max() * 10
 
 
 def test_inverse_dynamics_inverts_the_forward_dynamics(compiled, p):

@@ -1,0 +1,1 @@
+"""The robots of the toolkit: each module here defines ROBOT (see ``rprs.dynamics.robot``)."""
