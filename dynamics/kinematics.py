@@ -49,7 +49,7 @@ MARGIN_KEYS = {
 _as_poses = as_poses
 
 
-def _batch(geom) -> tuple[GeometryBatch, bool]:
+def as_batch(geom) -> tuple[GeometryBatch, bool]:
     """A GeometryBatch and whether the caller gave one (else one Geometry, squeezed on return)."""
     if isinstance(geom, GeometryBatch):
         return geom, True
@@ -176,13 +176,13 @@ def _legs(mu2: np.ndarray, b: GeometryBatch, jac: bool = False, lean=(1.0, 1.0, 
     def legs(x):
         return np.stack([np.broadcast_to(v, shape) for v in x], axis=-1)
 
-    J = None if Jl is None else _assemble(Jl, shape)
+    J = None if Jl is None else assemble_jacobian(Jl, shape)
     rho_a, w2_a = legs(rho), legs(w2)
     defined = (w2_a >= 0) & (rho_a > 0)
     return _Legs(legs(theta), rho_a, legs(h), np.sqrt(np.maximum(w2_a, 0.0)), defined, J)
 
 
-def _assemble(Jl, shape) -> np.ndarray:
+def assemble_jacobian(Jl, shape) -> np.ndarray:
     """The kernel's 6 x 6 entries (arrays that broadcast to ``shape``) as one array (*shape, 6, 6)."""
     J = np.empty(tuple(shape) + (6, 6))
     for i in range(6):
@@ -220,7 +220,7 @@ def home_det_constant(b: GeometryBatch) -> np.ndarray:
     # not finite, and s_of_det says "undefined" (-inf) for every pose of that design.
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         Jl = leg_kernel(home_cols, r, l, b.delta, b.psi, NUMPY, True)[4]
-        return np.linalg.det(_assemble(Jl, r.shape))[:, 0]
+        return np.linalg.det(assemble_jacobian(Jl, r.shape))[:, 0]
 
 
 def _singularity(mu2: np.ndarray, b: GeometryBatch, legs: _Legs | None = None) -> np.ndarray:
@@ -267,7 +267,7 @@ def margins(mu, geom, limits: ReachLimits = ReachLimits(), singularity: bool = T
     and s is -inf there and wherever a joint is on the axis.
     """
     mu = _as_poses(mu)
-    b, batched = _batch(geom)
+    b, batched = as_batch(geom)
     mu2 = mu.reshape(-1, 6)
     L = _legs(mu2, b, jac=singularity)
     l = np.asarray(b.l, dtype=float)[:, None, None]
@@ -349,7 +349,7 @@ def ik(mu, geom: Geometry, limits: ReachLimits | None = None, check: bool = Fals
     first pose that is unreachable (every limit of ``limits``, default SPEC's).
     """
     mu = _as_poses(mu)
-    b, _ = _batch(geom)
+    b, _ = as_batch(geom)
     L = _legs(mu.reshape(-1, 6), b)
     shape = mu.shape[:-1] + (3,)
 
@@ -375,7 +375,7 @@ def ik(mu, geom: Geometry, limits: ReachLimits | None = None, check: bool = Fals
 def require_defined(mu, geom: Geometry, what: str) -> None:
     """Raise ReachError, naming the pose, leg and limit, where a link cannot reach or a joint is on the axis."""
     flat = _as_poses(mu).reshape(-1, 6)
-    L = _legs(flat, _batch(geom)[0])
+    L = _legs(flat, as_batch(geom)[0])
     bad = np.argwhere(~L.defined[0])
     if len(bad):
         k, i = bad[0]
@@ -398,7 +398,7 @@ def jacobian(mu, geom: Geometry, lean=(1, 1, 1)) -> np.ndarray:
     """
     mu = _as_poses(mu)
     require_defined(mu, geom, "J")
-    J = _jacobian(mu.reshape(-1, 6), _batch(geom)[0], lean)[0]
+    J = _jacobian(mu.reshape(-1, 6), as_batch(geom)[0], lean)[0]
     return J.reshape(mu.shape[:-1] + (6, 6))
 
 
@@ -410,7 +410,7 @@ def singularity_measure(mu, geom) -> np.ndarray:
     gives -inf there, as ``margins`` does).
     """
     mu = _as_poses(mu)
-    b, batched = _batch(geom)
+    b, batched = as_batch(geom)
     if batched:
         return _singularity(mu.reshape(-1, 6), b)
     require_defined(mu, geom, "s")

@@ -31,7 +31,7 @@ def _ref_newton(mu, q, geom, lean, tol=1e-13, max_iter=20):
     for _ in range(max_iter):
         if norm < tol:
             break
-        J = kin._jacobian(np.asarray(mu)[None], kin._batch(geom)[0], lean)[0, 0]
+        J = kin._jacobian(np.asarray(mu)[None], kin.as_batch(geom)[0], lean)[0, 0]
         if not np.all(np.isfinite(J)):
             break
         step = np.linalg.lstsq(J, -f, rcond=None)[0]
@@ -134,8 +134,8 @@ def reference_fk_all(q, geom):
         if any(np.abs(mu - p).max() < 1e-7 for p in poses):
             continue
         sol = kin.ik(mu, geom)
-        s = float(kin._singularity(mu[None], kin._batch(geom)[0])[0, 0])
-        det = float(np.linalg.det(kin._jacobian(mu[None], kin._batch(geom)[0])[0, 0]))
+        s = float(kin._singularity(mu[None], kin.as_batch(geom)[0])[0, 0])
+        det = float(np.linalg.det(kin._jacobian(mu[None], kin.as_batch(geom)[0])[0, 0]))
         modes.append(
             {
                 "lean": [1 if v >= 0 else -1 for v in q[3:] - sol.rho],

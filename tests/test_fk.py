@@ -40,24 +40,24 @@ def test_the_kernel_on_floats_and_on_arrays_and_its_jacobian_against_differences
     sol = kin.ik(mu, W3)
     for lean in ((1, 1, 1), (1, -1, 1), (-1, -1, 1)):
         q = np.c_[sol.theta, sol.rho + np.array(lean) * np.sqrt(W3.l**2 - sol.h**2)]  # the joints on that branch
-        ev = fkin._evaln(mu, q, lean, W3)
+        ev = fkin.evaln(mu, q, lean, W3)
         assert ev.J is not None  # jac=True, the default
         assert np.abs(ev.F).max() < 1e-14
-        one = fkin._eval1(mu[3].tolist(), q[3].tolist(), [float(v) for v in lean], W3)
+        one = fkin.eval1(mu[3].tolist(), q[3].tolist(), [float(v) for v in lean], W3)
         assert np.allclose(np.array(one[1]), ev.J[3], rtol=1e-13, atol=1e-13)
         h = 1e-6
         for k in (0, 17, 33):
             cols = [
                 (
-                    fkin._evaln((mu[k] + h * e)[None], q[k], lean, W3).F[0]
-                    - fkin._evaln((mu[k] - h * e)[None], q[k], lean, W3).F[0]
+                    fkin.evaln((mu[k] + h * e)[None], q[k], lean, W3).F[0]
+                    - fkin.evaln((mu[k] - h * e)[None], q[k], lean, W3).F[0]
                 )
                 / (2 * h)
                 for e in np.eye(6)
             ]
             assert np.allclose(np.stack(cols, axis=1), ev.J[k], rtol=1e-6, atol=1e-6 * np.abs(ev.J[k]).max())
     q = kin.ik(mu, W3).q
-    ok, s = fkin._modes_n(mu, q, W3)
+    ok, s = fkin.modes_n(mu, q, W3)
     f = symbolic_functions()["singularity"]
     defined = np.isfinite(s)
     want = np.array([float(f(m, W3.vector())) for m in mu[defined]])

@@ -35,7 +35,7 @@ def test_ik_at_home_is_the_hand_closed_form():
     # reach is sqrt(l^2 - z^2), so d = r + sqrt(l^2 - z^2).
     for z in (0.05, 0.2, 0.4):
         sol = kin.ik(kin.home(z), W3)
-        assert np.allclose(fkin._wrap(sol.theta - np.array(W3.psi)), 0, atol=1e-15)
+        assert np.allclose(fkin.wrap(sol.theta - np.array(W3.psi)), 0, atol=1e-15)
         assert np.allclose(sol.d, W3.r + math.sqrt(W3.l**2 - z**2), atol=1e-15)
         assert np.allclose(sol.phi, math.asin(z / W3.l), atol=1e-15)
 
@@ -66,7 +66,7 @@ reachable = st.integers(0, 2**31 - 1).map(lambda s: random_reachable_poses(W3, 1
 def test_jacobian_equals_central_differences_of_ik(mu):
     h = 1e-6
     fd = np.stack([(kin.ik(mu + h * e, W3).q - kin.ik(mu - h * e, W3).q) / (2 * h) for e in np.eye(6)], axis=1)
-    fd[:3] = fkin._wrap(fd[:3] * 2 * h) / (2 * h)
+    fd[:3] = fkin.wrap(fd[:3] * 2 * h) / (2 * h)
     J = kin.jacobian(mu, W3)
     assert np.allclose(J, fd, rtol=1e-6, atol=1e-6 * np.abs(J).max())
     J_ca = np.array(symbolic_functions()["jacobian"](mu, W3.vector()))
@@ -129,7 +129,7 @@ def test_fk_where_plain_newton_from_home_lands_elsewhere():
         if not kin.check_pose(mu, W3).reachable:
             continue
         q = kin.ik(mu, W3).q
-        plain, norm, _ = fkin._newton(kin.home(mu[2]), q, W3, (1, 1, 1), 1e-12, 100)
+        plain, norm, _ = fkin.newton(kin.home(mu[2]), q, W3, (1, 1, 1), 1e-12, 100)
         if norm < 1e-10 and np.abs(plain - mu).max() < 1e-6:
             continue  # plain Newton got this one; not a hard case
         hard.append(mu)
