@@ -43,7 +43,7 @@ class ParameterError(ValueError):
         self.what, self.field, self.message = what, field, message
 
 
-def _finite_number(value) -> bool:
+def finite_number(value) -> bool:
     return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
 
 
@@ -185,8 +185,20 @@ class GeometryBatch:
         return np.stack([self.r, self.l, self.d_max, np.full(n, self.delta), self.d_max], axis=1)
 
 
+class LimitParameters:
+    """What every robot's reach-limits dataclass shares: its values by name, and those that differ from SPEC's."""
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)  # type: ignore[call-overload]
+
+    def changed(self) -> dict:
+        """The limits that differ from SPEC's defaults, by name (SI)."""
+        default = type(self)()
+        return {k: v for k, v in self.as_dict().items() if v != getattr(default, k)}
+
+
 @dataclass(frozen=True)
-class ReachLimits:
+class ReachLimits(LimitParameters):
     """Reach limits of SPEC section 1; a pose is reachable when every leg meets all."""
 
     phi_min: float = math.radians(5.0)  # rad, a horizontal link is a forward singularity
@@ -207,7 +219,7 @@ class ReachLimits:
                 raise ParameterError("reach limits", name, f"must be {what}, got {shown}" + (f": {why}" if why else ""))
 
         for f in dataclasses.fields(self):
-            if not _finite_number(getattr(self, f.name)):
+            if not finite_number(getattr(self, f.name)):
                 raise ParameterError("reach limits", f.name, f"must be a finite number, got {getattr(self, f.name)!r}")
         need(
             0 < self.phi_min < math.pi / 2,
@@ -230,13 +242,79 @@ class ReachLimits:
         need(0 < self.s_min < 1, "s_min", "within (0, 1)", "s = det J / det J(home) is 1 at home and 0 where singular")
         need(0 <= self.stroke_reserve <= 1.0, "stroke_reserve", "within [0, 1] m")
 
-    def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
 
-    def changed(self) -> dict:
-        """The limits that differ from SPEC's defaults, by name (SI)."""
-        default = ReachLimits()
-        return {k: v for k, v in self.as_dict().items() if v != getattr(default, k)}
+class BodyParameters:
+    """What every robot's inertia dataclass shares (a frozen dataclass of floats, ordered as FIELDS).
+
+    Class attributes name the kind of each field: ``MASSES`` (kg, > 0), ``INERTIAS`` (kg m^2, > 0),
+    ``LENGTHS`` (m, >= 0: centre-of-mass offsets, not scaled by an estimate), and ``payload``
+    (kg at P, >= 0). ``ROBOT`` names the robot in its warnings.
+    """
+
+    FIELDS: ClassVar[tuple[str, ...]]
+    MASSES: ClassVar[tuple[str, ...]]
+    INERTIAS: ClassVar[tuple[str, ...]]
+    LENGTHS: ClassVar[tuple[str, ...]] = ()
+    ROBOT: ClassVar[str] = ""
+    payload: float
+    I_px: float
+    I_py: float
+    I_pz: float
+
+    def __post_init__(self):
+        # MuJoCo refuses a body without mass or inertia, and past the bounds the efforts overflow.
+        for name in self.FIELDS:
+            value = getattr(self, name)
+            if name == "payload":
+                ok, what = finite_number(value) and 0 <= value <= MAX_PAYLOAD, f"within [0, {MAX_PAYLOAD:g}] kg"
+            elif name in self.MASSES:
+                ok, what = finite_number(value) and 0 < value <= MAX_MASS, f"a mass within (0, {MAX_MASS:g}] kg"
+            elif name in self.LENGTHS:
+                ok, what = finite_number(value) and 0 <= value <= MAX_LENGTH, f"a length within [0, {MAX_LENGTH:g}] m"
+            else:
+                ok, what = finite_number(value) and 0 < value <= MAX_INERTIA, f"within (0, {MAX_INERTIA:g}] kg m^2"
+            if not ok:
+                raise ParameterError("inertia", name, f"must be {what}, got {value!r}")
+
+    def vector(self) -> np.ndarray:
+        """The parameter vector p that generated functions take, ordered as FIELDS."""
+        return np.array([getattr(self, f) for f in self.FIELDS], dtype=float)
+
+    def scaled(self, k: float):
+        """The controller's belief: every mass and inertia times k, and no payload."""
+        if not (math.isfinite(k) and 0 < k <= MAX_ESTIMATE_SCALE):
+            raise ValueError(f"estimate scale must be within (0, {MAX_ESTIMATE_SCALE:g}], got {k}")
+        values = {f: getattr(self, f) * k for f in self.MASSES + self.INERTIAS}
+        values["payload"] = 0.0
+        try:
+            return dataclasses.replace(self, **values)  # type: ignore[type-var]
+        except ParameterError as e:  # a body near a bound, scaled past it
+            raise ParameterError("estimate", e.field, f"at scale {k:g}: {e.message}") from None
+
+    def with_payload(self, kg: float):
+        """The same bodies carrying kg at P (within [0, MAX_PAYLOAD])."""
+        if not (math.isfinite(kg) and 0 <= kg <= MAX_PAYLOAD):
+            raise ValueError(f"payload must be a mass in kg within [0, {MAX_PAYLOAD:g}], got {kg}")
+        return dataclasses.replace(self, payload=kg)  # type: ignore[type-var]
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)  # type: ignore[call-overload]
+
+    @property
+    def is_rigid_body_platform(self) -> bool:
+        """Whether diag(I_px, I_py, I_pz) meets the triangle inequality of a real rigid body."""
+        a, b, c = self.I_px, self.I_py, self.I_pz
+        return a <= b + c and b <= a + c and c <= a + b
+
+    def warn_if_not_rigid(self) -> None:
+        """Warn once per process (and robot) that the platform inertia is not a rigid body's."""
+        if not self.is_rigid_body_platform:
+            kept = "(kept as the paper's Table 2)" if self == type(self)() else "(kept as given)"
+            warn_once(
+                ("platform inertia", self.ROBOT),
+                f"{self.ROBOT + ' ' if self.ROBOT else ''}platform inertia diag({self.I_px}, {self.I_py}, "
+                f"{self.I_pz}) breaks the rigid-body triangle inequality; no real body has it {kept}",
+            )
 
 
 # Inertial parameter vector p, in this order everywhere (generated functions take it as input).
@@ -244,7 +322,7 @@ INERTIA_FIELDS = ("m_a", "m_b", "m_l", "m_p", "payload", "I_a", "I_b", "I_l", "I
 
 
 @dataclass(frozen=True)
-class Inertia:
+class Inertia(BodyParameters):
     """Masses (kg) and inertias (kg m^2) of the ten moving bodies, plus a payload at P (kg).
 
     The defaults are the paper's Table 2.
@@ -263,64 +341,8 @@ class Inertia:
     I_pz: float = 0.03
 
     FIELDS: ClassVar[tuple[str, ...]] = INERTIA_FIELDS
-
-    def __post_init__(self):
-        # MuJoCo refuses a body without mass or inertia, and past the bounds the efforts overflow.
-        for name in INERTIA_FIELDS:
-            value = getattr(self, name)
-            if name == "payload":
-                ok, what = _finite_number(value) and 0 <= value <= MAX_PAYLOAD, f"within [0, {MAX_PAYLOAD:g}] kg"
-            elif name.startswith("m_"):
-                ok, what = _finite_number(value) and 0 < value <= MAX_MASS, f"a mass within (0, {MAX_MASS:g}] kg"
-            else:
-                ok, what = _finite_number(value) and 0 < value <= MAX_INERTIA, f"within (0, {MAX_INERTIA:g}] kg m^2"
-            if not ok:
-                raise ParameterError("inertia", name, f"must be {what}, got {value!r}")
-
-    def vector(self) -> np.ndarray:
-        """The parameter vector p that generated functions take, ordered as INERTIA_FIELDS."""
-        return np.array([getattr(self, f) for f in INERTIA_FIELDS], dtype=float)
-
-    def scaled(self, k: float) -> Inertia:
-        """The controller's belief: every mass and inertia times k, and no payload."""
-        if not (math.isfinite(k) and 0 < k <= MAX_ESTIMATE_SCALE):
-            raise ValueError(f"estimate scale must be within (0, {MAX_ESTIMATE_SCALE:g}], got {k}")
-        values = {f: getattr(self, f) * k for f in INERTIA_FIELDS}
-        values["payload"] = 0.0
-        try:
-            return Inertia(**values)
-        except ParameterError as e:  # a body near a bound, scaled past it
-            raise ParameterError("estimate", e.field, f"at scale {k:g}: {e.message}") from None
-
-    def with_payload(self, kg: float) -> Inertia:
-        """The same bodies carrying kg at P (within [0, MAX_PAYLOAD])."""
-        if not (math.isfinite(kg) and 0 <= kg <= MAX_PAYLOAD):
-            raise ValueError(f"payload must be a mass in kg within [0, {MAX_PAYLOAD:g}], got {kg}")
-        return dataclasses.replace(self, payload=kg)
-
-    def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @property
-    def is_rigid_body_platform(self) -> bool:
-        """Whether diag(I_px, I_py, I_pz) meets the triangle inequality of a real rigid body."""
-        a, b, c = self.I_px, self.I_py, self.I_pz
-        return a <= b + c and b <= a + c and c <= a + b
-
-    def warn_if_not_rigid(self) -> None:
-        """Warn once per process that Table 2's platform inertia is not a rigid body's."""
-        a, b, c = self.I_px, self.I_py, self.I_pz
-        if not self.is_rigid_body_platform:
-            warn_once(
-                "platform inertia",
-                f"platform inertia diag({self.I_px}, {self.I_py}, {self.I_pz}) breaks the rigid-body "
-                "triangle inequality; no real body has it "
-                + (
-                    "(kept as the paper's Table 2)"
-                    if (a, b, c) == (Inertia.I_px, Inertia.I_py, Inertia.I_pz)
-                    else "(kept as given)"
-                ),
-            )
+    MASSES: ClassVar[tuple[str, ...]] = ("m_a", "m_b", "m_l", "m_p")
+    INERTIAS: ClassVar[tuple[str, ...]] = ("I_a", "I_b", "I_l", "I_px", "I_py", "I_pz")
 
 
 @dataclass(frozen=True)
@@ -421,6 +443,8 @@ __all__ = [
     "MAX_MASS",
     "MAX_INERTIA",
     "ParameterError",
+    "LimitParameters",
+    "BodyParameters",
     "GEOMETRY_FIELDS",
     "Geometry",
     "GeometryBatch",

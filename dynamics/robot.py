@@ -60,6 +60,21 @@ class Joint:
         return "rad" if self.kind == "revolute" else "m"
 
 
+class FKError(ValueError):
+    """No pose has these joints (near the start): the message says why, on one line."""
+
+
+@dataclass(frozen=True)
+class FKResult:
+    """A pose found by ``Robot.fk``: mu (6,), the joints q it reaches, Newton's iterations, the residual, s."""
+
+    mu: np.ndarray
+    q: np.ndarray
+    iterations: int
+    residual: float
+    s: float
+
+
 class Robot:
     """The interface every robot implements; see the module docstring.
 
@@ -74,6 +89,8 @@ class Robot:
     variables : the design variables the optimisers see, with their default bounds
     joints : the six actuated joints, in the order of q
     limit_names : the named limits a certificate reports, one worst margin each
+    margin_keys : each key of ``margins`` -> (its limit, the legs of each of its columns or None),
+        so that a certificate follows every column and names the leg (or both legs) of its worst
     limit_scale : the unit each limit's violation is compared in by the optimisers
     certificate : "exact" where ``exact_box_margins`` gives some limits in closed form, "sampled"
         where every limit comes from a dense scan refined at its local minima
@@ -90,6 +107,9 @@ class Robot:
     variables: ClassVar[tuple[Variable, ...]]
     joints: ClassVar[tuple[Joint, ...]]
     limit_names: ClassVar[tuple[str, ...]]
+    # Each key of ``margins``: (the limit it belongs to, the legs of each of its columns, 1-based): a
+    # column per leg ((1,), (2,), ...), per pair of legs ((1, 2), ...), or None for one value per pose.
+    margin_keys: ClassVar[dict[str, tuple[str, tuple[tuple[int, ...], ...] | None]]] = {}
     limit_scale: ClassVar[dict[str, float]]
     certificate: ClassVar[str] = "sampled"
     designs: ClassVar[dict[str, Any]] = {}
@@ -156,9 +176,59 @@ class Robot:
         """One pose against every limit: a ``PoseReport`` with its violations (each naming leg, limit, value)."""
         raise NotImplementedError
 
-    def fk(self, q, geom, start=None):
-        """Forward kinematics: an object with ``mu`` (6,); ``FKError`` (a ValueError) saying why when none."""
+    def fk_residual(self, mu, q, geom):
+        """IK(mu) - q (6,) and J = dq/dmu (6, 6) at one pose (floats): what Newton needs for ``fk``."""
         raise NotImplementedError
+
+    def fk(self, q, geom, start=None, tol: float = 1e-12, max_iter: int = 50):
+        """Forward kinematics: Newton on IK(mu) = q from ``start`` (default ``home(geom)``), backtracking.
+
+        A robot with closed forms (the 3-RPRS's every assembly mode) overrides this.
+
+        Returns
+        -------
+        FKResult: mu (6,), q, iterations, residual (max |IK(mu) - q|), s at mu.
+
+        Raises
+        ------
+        FKError
+            Joints not finite, a singular J on the way, or no convergence within max_iter.
+        """
+        q = np.asarray(q, dtype=float)
+        if q.shape != (6,) or not np.all(np.isfinite(q)):
+            raise FKError(f"FK takes six finite joint values, got {q.tolist() if q.size <= 12 else q.shape}")
+        try:
+            mu = np.array(self.home(geom) if start is None else start, dtype=float)
+        except ValueError as e:
+            raise FKError(f"FK has no start pose: {e}") from None
+        if mu.shape != (6,) or not np.all(np.isfinite(mu)):
+            raise FKError(f"FK start must be one finite pose of six entries, got {mu.tolist()}")
+        F, J = self.fk_residual(mu, q, geom)
+        err = float(np.max(np.abs(F)))
+        for it in range(max_iter + 1):
+            if err <= tol:
+                return FKResult(mu, q.copy(), it, err, float(self.singularity_measure(mu, geom)))
+            if it == max_iter:
+                break
+            if not np.all(np.isfinite(J)) or np.linalg.cond(J) > 1e12:
+                raise FKError(f"J is singular at iteration {it} (pose {np.round(mu, 6).tolist()}): no Newton step")
+            step = np.linalg.solve(J, F)
+            # Backtrack until the residual drops, so that a far start cannot jump to another mode's side.
+            t = 1.0
+            while True:
+                trial = mu - t * step
+                F_t, J_t = self.fk_residual(trial, q, geom)
+                err_t = float(np.max(np.abs(F_t)))
+                if np.isfinite(err_t) and err_t < err:
+                    break
+                if t < 1e-6:
+                    raise FKError(
+                        f"FK stalled at iteration {it}: no Newton step lowers the residual {err:.3g} "
+                        "(no pose with these joints near the start)"
+                    )
+                t /= 2
+            mu, F, J, err = trial, F_t, J_t, err_t
+        raise FKError(f"FK did not converge in {max_iter} Newton steps: residual {err:.3g} above {tol:.3g}")
 
     def home(self, geom) -> np.ndarray:
         """The pose the robot rests at and its models are laid out at, (6,)."""
@@ -174,7 +244,7 @@ class Robot:
         """
         return {}
 
-    def design_margins(self, X) -> dict[str, np.ndarray]:
+    def design_margins(self, X, limits=None) -> dict[str, np.ndarray]:
         """Margins of constraints on the design itself (not on a pose), (pop,) each; {} when none."""
         return {}
 
@@ -274,4 +344,4 @@ def robot_of(geom) -> Robot:
     return get(getattr(geom, "robot_name", DEFAULT))
 
 
-__all__ = ["Robot", "Variable", "Joint", "robots", "get", "robot_of", "DEFAULT"]
+__all__ = ["Robot", "Variable", "Joint", "FKError", "FKResult", "robots", "get", "robot_of", "DEFAULT"]
