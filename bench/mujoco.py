@@ -34,7 +34,9 @@ def replay(geom, mu0, rho, friction, Ts):
 
     model, data = mp.load(geom, timestep=Ts)
     mp.set_pose(model, data, geom, mu0)
-    act = [model.jnt_dofadr[model.joint(f"{j}{k}").id] for j in ("theta", "d") for k in range(3)]
+    from rprs.dynamics.robots.rprs import ROBOT
+
+    act = [model.jnt_dofadr[model.joint(j.name).id] for j in ROBOT.joints]
     body = model.body("platform").id
     b = np.r_[[friction.b_rot] * 3, [friction.b_pris] * 3]
     fc = np.r_[[friction.fc_rot] * 3, [friction.fc_pris] * 3]

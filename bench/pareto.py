@@ -113,7 +113,7 @@ def main():
     from rprs.design.pareto import _reference, hypervolume, pareto
     from rprs.design.sizing import EQ32, SizingProblem
     from rprs.dynamics.params import ReachLimits
-    from rprs.dynamics.paths import path
+    from rprs.dynamics.trajectory import path_named as path
 
     names = parse_objectives(args.objectives)
     limits = ReachLimits(stroke_reserve=PATH_RESERVE)

@@ -1,17 +1,21 @@
-"""Controllers, plants and the closed loop: CTC, PCWO and PC on the task-space model or MuJoCo.
+"""Controllers, plants and the closed loop: CTC, PCWO and PC on the task-space model or MuJoCo, for any robot.
 
 >>> from rprs.control import simulate, Circle, Disturbances
 >>> simulate(Circle(), "pc", disturbances=Disturbances.off()).kappa_rms_mm
 """
 
-from rprs.dynamics.paths import Circle, Polygon, Sampled, path
+from rprs.dynamics.paths import Circle, Polygon, Sampled
+from rprs.dynamics.trajectory import path_named as path
 
 from .batch import RunOutcome, RunSpec, run_batch, run_one
 from .disturbances import Disturbances
-from .export import export_controller, load_law
+from .export import export_controller
+from .exported import load_law
 from .harness import PLANTS, simulate
 from .laws import CONTROLLERS, TS, Gains
+from .plants import PLANT_TYPES, Plant
 from .results import GuardStop, SimulationResult
+from .stop import RHO_LIMIT
 
 __all__ = [
     "CONTROLLERS",
@@ -20,6 +24,9 @@ __all__ = [
     "Gains",
     "GuardStop",
     "PLANTS",
+    "PLANT_TYPES",
+    "Plant",
+    "RHO_LIMIT",
     "Polygon",
     "RunOutcome",
     "RunSpec",

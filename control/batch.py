@@ -3,7 +3,7 @@
 Every run uses the same compiled closed loop (geometry and parameters are inputs), so a
 worker process loads the cached library once and serves any run. Pass any
 ``concurrent.futures.Executor``: only ``submit`` is used. By default a process pool
-over all cores; ``rprs.parallel.open_executor`` also gives a Dask cluster's. Before it
+over all cores; ``rprs.util.parallel.open_executor`` also gives a Dask cluster's. Before it
 fans out, ``run_batch`` runs one control step of each kind of run in this process, so
 that the libraries the runs need are loaded here (and a Dask executor ships them).
 """
@@ -18,8 +18,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from rprs.dynamics.params import DESIGNS, TABLE2, Friction, Geometry, Inertia
+from rprs.dynamics.params import DESIGNS, Friction, Geometry
 from rprs.dynamics.paths import Circle, ReferencePath
+from rprs.dynamics.robot import robot_of
 
 from .disturbances import Disturbances
 from .harness import simulate
@@ -28,14 +29,18 @@ from .laws import TS, Gains
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One run: everything ``simulate`` needs, plus labels to tell runs apart."""
+    """One run: everything ``simulate`` needs, plus labels to tell runs apart.
+
+    ``geometry`` is any robot's design; ``inertia`` its true bodies, the robot's inertia dataclass
+    (None: the robot's own defaults, Table 2 for the 3-RPRS).
+    """
 
     controller: str = "pc"
     path: ReferencePath = Circle()
     geometry: Geometry = DESIGNS["paper-W3"]
     plant: str = "casadi"
     estimate_scale: float = 0.9
-    inertia: Inertia = TABLE2
+    inertia: object = None
     payload: float = 0.0
     friction: Friction = Friction()
     gains: Gains = Gains()
@@ -72,15 +77,23 @@ class RunOutcome:
     mu: np.ndarray = field(repr=False)  # the pose at the same thinned samples
 
     def row(self) -> dict:
+        """The run as one table row: its labels, its design variables (the robot's), its metrics.
+
+        ``peak_rho_rotary_Nm`` and ``peak_rho_prismatic_N`` are the largest peak |rho| over the
+        robot's revolute and prismatic joints (None for a robot without joints of that kind).
+        """
         s = self.summary
         row = dict(self.spec.labels)
         g = self.spec.geometry
+        robot = robot_of(g)
+
+        def peak(kind):
+            values = [v for v, k in zip(s["peak_rho"], robot.kinds) if k == kind]
+            return max(values) if values else None
+
+        row.update(controller=self.spec.controller, plant=self.spec.plant)
+        row.update({v.name: getattr(g, v.name) for v in robot.variables})
         row.update(
-            controller=self.spec.controller,
-            plant=self.spec.plant,
-            r=g.r,
-            l=g.l,
-            d_max=g.d_max,
             estimate_scale=self.spec.estimate_scale,
             payload=self.spec.payload,
             seed=self.spec.seed,
@@ -89,8 +102,8 @@ class RunOutcome:
             completed=s["completed"],
             stop=None if s["stop"] is None else s["stop"]["message"],
             crossings=len(s["singular_crossings"]),
-            peak_rho_rotary_Nm=max(s["peak_rho"][:3]),
-            peak_rho_prismatic_N=max(s["peak_rho"][3:]),
+            peak_rho_rotary_Nm=peak("revolute"),
+            peak_rho_prismatic_N=peak("prismatic"),
             seconds=s["seconds"],
         )
         return row
@@ -117,7 +130,8 @@ def run_batch(
     on_result : called with (index, RunOutcome) as each run finishes, e.g. to save it at once,
         so that an interrupt keeps every finished run
     """
-    from rprs.parallel import PoolExecutor, _quiet_worker
+    from rprs.util.parallel import PoolExecutor
+    from rprs.util.runtime import quiet_worker
 
     specs = list(specs)
     own = None
@@ -128,7 +142,7 @@ def run_batch(
     prepare(specs)
     if executor is None:
         assert workers is not None  # set above
-        executor = own = PoolExecutor(workers, initializer=_quiet_worker)
+        executor = own = PoolExecutor(workers, initializer=quiet_worker)
     out: list = [None] * len(specs)
     start = time.perf_counter()
     tty = sys.stderr.isatty()
@@ -161,21 +175,22 @@ def run_batch(
 def prepare(specs) -> None:
     """Load in this process the compiled libraries that the runs of ``specs`` need: one step of each kind.
 
-    A kind is what selects a library (the plant, the attachment angles, whether the
+    A kind is what selects a library (the plant, the robot and its layout, whether the
     external disturbance is on); the rest are inputs. A step that fails is left for the
     real run to report.
     """
     import warnings
 
-    from rprs.parallel import _quiet_worker
+    from rprs.util.runtime import quiet_worker
 
-    kinds: dict[tuple[str, tuple[float, ...], bool], RunSpec] = {}
+    kinds: dict[tuple, RunSpec] = {}
     for s in specs:
-        kinds.setdefault((s.plant, tuple(s.geometry.psi), bool(s.disturbances.external)), s)
+        key = (s.plant, robot_of(s.geometry).name, tuple(s.geometry.layout), bool(s.disturbances.external))
+        kinds.setdefault(key, s)
     for s in kinds.values():
         try:
             with warnings.catch_warnings():  # as quiet as the workers are
-                _quiet_worker()
+                quiet_worker()
                 run_one(replace(s, duration=TS, keep_every=1))
         except Exception:  # noqa: BLE001 - the run itself says what is wrong with it
             pass

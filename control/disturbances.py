@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rprs.runtime import memo
+from rprs.util.runtime import memo
 
 from .laws import TS
 

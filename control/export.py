@@ -1,4 +1,4 @@
-"""The control law as standalone C: CTC, PCWO and PC exported for a robot, and loaded back to prove it is the same.
+"""The control law as standalone C: CTC, PCWO and PC exported for any robot, and loaded back to prove it is the same.
 
 ``export_controller`` writes, into one folder,
 
@@ -10,8 +10,13 @@
 - ``Makefile`` and ``example.c``, which runs the law on ``reference.csv``, a closed-loop run of
   the built-in law recorded at export, and prints the efforts and how far they are from the
   built-in ones; ``./example --bench N`` times the law in a tight loop;
-- ``rprs_<c>.json``, the manifest: the constants in machine-readable form and the SHA-256 of the
-  sources, which ``load_law`` reads back before it trusts them.
+- ``rprs_<c>.json``, the manifest: the robot ("robot": its name; a manifest without one is the
+  3-RPRS's), the constants in machine-readable form and the SHA-256 of the sources, which
+  ``load_law`` reads back before it trusts them.
+
+Any robot's law is exported the same way, from its model library (``equations.library_of``); the
+files keep their names, and the library that ``load_law`` builds carries the robot's name in the
+cache (``plants.library_name``: "rprs_pc_exported" for the 3-RPRS, "rprs_ups_pc_exported" for the 6-UPS).
 
 ``load_law`` reads the sources through descriptors it checked (the folder and each file it reads
 are the user's own, or root's, and nobody else can write them), builds those bytes with the system's
@@ -41,55 +46,46 @@ The C return codes (also in the header):
 
 from __future__ import annotations
 
-import ctypes
 import dataclasses
 import hashlib
-import math
-import os
-import stat
-import threading
-from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from rprs.dynamics.equations import DEFAULT_FORMULATION, library
-from rprs.dynamics.params import DESIGNS, INERTIA_FIELDS, TABLE2, Geometry, Inertia
-from rprs.files import Untrusted, open_trusted_dir, read_trusted
+from rprs.dynamics.equations import library_of
+from rprs.dynamics.robot import Robot, robot_of
 
+from .exported import APPLIES, FORMAT, check, design_text, private_mode
 from .laws import CONTROLLERS, N_STATE, TS, Gains, control_law
+from .recording import REFERENCE_STEPS, recorded_run, reference_csv, reference_path
 
-FORMAT = "rprs-controller/2"  # /2: the library states its own sizes (rprs_<c>_n_state, rprs_<c>_sz_w)
 S_SINGULAR = 1e-6  # |s| below this: J is singular for the effort map (rho ~ tau / s would exceed 1e6 x tau)
-STATUS = {0: "ok", 1: "bad_input", 2: "singular", 3: "not_finite"}
+
+
 REFERENCE = "reference.csv"
-REFERENCE_STEPS = 2000
+
+
 # The files a folder of exports holds once, the last export's (its example, its build, its reference).
 SHARED_NAMES = ("Makefile", "example.c", REFERENCE, "example", "example.o")
+
+
 # reference.csv holds a row of 36 numbers a step (about 0.9 kB), built in memory and read whole into a
 # static array by example.c: 120 000 steps (the whole polygon at 1 ms) is about 100 MB of it.
 MAX_REFERENCE_STEPS = 120_000
-# The flags the shared library is built with: those the header promises, less -Werror (another
-# compiler's new warning must not stop a simulation), plus what a shared library needs.
-LIB_FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-fPIC", "-shared"]
+
+
 WARNING_FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"]
+
+
 UNITS = {"KP": "1/s^2", "KD": "1/s", "K": "1/s", "Lam": "1/s", "Gamma": "1/s^2"}
-# Which gains each controller uses (Gains field names); the others are zero in its law.
-APPLIES = {"ctc": ("KP", "KD"), "pcwo": ("K", "Lam"), "pc": ("K", "Lam", "Gamma")}
+
+
 NAMES = {
     "ctc": "CTC: computed-torque control",
     "pcwo": "PCWO: passivity-based control without observer",
     "pc": "PC: passivity-based control with the disturbance observer",
 }
-
-
-def _check(controller: str, Ts: float) -> None:
-    if controller not in CONTROLLERS:
-        raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
-    if not (math.isfinite(Ts) and 1e-6 <= Ts <= 0.1):
-        raise ValueError(f"Ts must be a control period within [1 us, 100 ms], got {Ts}")
 
 
 def check_steps(steps: int) -> None:
@@ -104,21 +100,23 @@ def check_steps(steps: int) -> None:
 
 def law_function(
     controller: str,
-    geom: Geometry,
+    geom,
     p_hat,
     gains: Gains = Gains(),
     Ts: float = TS,
-    formulation: str = DEFAULT_FORMULATION,
+    formulation: str | None = None,
 ):
     """The control step with every constant baked in, as one SX Function.
 
     Parameters
     ----------
     controller : "ctc", "pcwo" or "pc"
-    geom : the design (geometry and joint layout psi)
-    p_hat : (11,) the controller's masses (kg) and inertias (kg m^2), ordered as INERTIA_FIELDS
+    geom : the design, any robot's (its geometry vector and layout are baked in)
+    p_hat : (robot.n_p,) the controller's masses (kg), inertias (kg m^2) and offsets (m), ordered as
+        the robot's inertia FIELDS
     gains : the gains; those the controller does not use are zero in its law
     Ts : control period, s
+    formulation : the model's formulation (default the robot's own)
 
     Returns
     -------
@@ -127,8 +125,8 @@ def law_function(
     """
     import casadi as ca
 
-    _check(controller, Ts)
-    f = library(formulation, geom.psi, compiled=False).symbolic
+    check(controller, Ts)
+    f = library_of(geom, formulation, compiled=False).symbolic
     mu, dmu = ca.SX.sym("mu_meas", 6), ca.SX.sym("dmu_meas", 6)
     ref, state = ca.SX.sym("ref", 18), ca.SX.sym("state", N_STATE)
     geo = ca.DM(geom.vector())
@@ -204,103 +202,33 @@ def flop_count(fn) -> dict:
     return out
 
 
-# ----------------------------------------------------------------------------- the recorded reference
-
-
-class RecordError(ValueError):
-    """The reference run cannot be recorded on this design: the robot cannot follow the path's start."""
-
-
-def recorded_run(
-    controller: str,
-    geom: Geometry,
-    *,
-    estimate_scale: float = 0.9,
-    inertia: Inertia = TABLE2,
-    gains: Gains = Gains(),
-    Ts: float = TS,
-    path: str = "polygon",
-    steps: int = REFERENCE_STEPS,
-    seed: int = 0,
-) -> dict:
-    """A closed-loop run of the built-in law, as the law saw it: what it measured, its reference, its output.
-
-    SPEC's disturbances are on (seed ``seed``), so the measurements carry noise. Returns arrays
-    with the steps first: mu_meas, dmu_meas (6), ref (18 = mu_r, dmu_r, ddmu_r), tau, eta (6),
-    and mu, dmu (the true state).
-    """
-    from rprs.dynamics.paths import path as make_path
-
-    from .disturbances import Disturbances
-    from .harness import simulate
-
-    the_path = make_path(path)
-    dist = Disturbances()
-    # The fused loop of the default period is compiled and cached for every simulation; another
-    # period would compile a loop for 2000 steps, which the virtual machine runs in seconds.
-    res = simulate(
-        the_path,
-        controller,
-        geom,
-        duration=steps * Ts,
-        estimate_scale=estimate_scale,
-        inertia=inertia,
-        gains=gains,
-        Ts=Ts,
-        disturbances=dist,
-        seed=seed,
-        compiled=Ts == TS,
-    )
-    assert res.t is not None  # held in memory: the run was not streamed to a file
-    n = len(res.t)
-    if not res.completed or n != steps:
-        raise RecordError(f"the recorded run of the {path} stopped after {n} of {steps} steps: {res.stop}")
-    n_mu, n_dmu, _ = dist.draw(seed, n, Ts)  # the measurement noise the run drew (a seed is the same run)
-    mu_r, dmu_r, ddmu_r = the_path(res.t)
-    return {
-        "mu_meas": res.mu + n_mu,
-        "dmu_meas": res.dmu + n_dmu,
-        "ref": np.concatenate([mu_r, dmu_r, ddmu_r], 1),
-        "tau": res.tau,
-        "eta": res.eta,
-        "mu": res.mu,
-        "dmu": res.dmu,
-    }
-
-
-def _reference_csv(rec: dict) -> str:
-    cols = [f"{k}{i}" for k, n in (("mu_meas", 6), ("dmu_meas", 6), ("ref", 18), ("tau", 6)) for i in range(n)]
-    data = np.concatenate([rec["mu_meas"], rec["dmu_meas"], rec["ref"], rec["tau"]], axis=1)
-    # 17 significant digits: every double reads back (strtod) to exactly the number written.
-    lines = [",".join(cols)] + [",".join(f"{v:.17g}" for v in row) for row in data]
-    return "\n".join(lines) + "\n"
-
-
-# ----------------------------------------------------------------------------- the C sources
-
-
 def _fmt(x: float) -> str:
     return repr(float(x))
 
 
-def _design_text(geom: Geometry) -> str:
-    psi = ", ".join(f"{math.degrees(p):g}" for p in geom.psi)
-    return (
-        f"r = {_fmt(geom.r)} m, l = {_fmt(geom.l)} m, d_max = {_fmt(geom.d_max)} m, delta = {_fmt(geom.delta)} m, "
-        f"R = {_fmt(geom.slider_radius)} m, psi = {psi} deg"
-    )
+def _joint_list(robot: Robot) -> str:
+    """q's joints with their efforts' units, e.g. "theta1, theta2, theta3 (N m), d1, d2, d3 (N)"."""
+    groups: list[tuple[str, list[str]]] = []
+    for j in robot.joints:
+        if groups and groups[-1][0] == j.effort_unit:
+            groups[-1][1].append(j.name)
+        else:
+            groups.append((j.effort_unit, [j.name]))
+    return ", ".join(f"{', '.join(names)} ({unit})" for unit, names in groups)
 
 
-def _header(c: str, m: dict, geom: Geometry, p_hat: np.ndarray) -> str:
+def _header(c: str, m: dict, geom, p_hat: np.ndarray) -> str:
     C = c.upper()
+    robot = robot_of(geom)
     gains = ", ".join(f"{k} = {_fmt(v)} {UNITS[k]}" for k, v in m["gains"].items())
-    est = "\n".join(f" *                   {name:8s} {_fmt(v)}" for name, v in zip(INERTIA_FIELDS, p_hat))
+    est = "\n".join(f" *                   {name:8s} {_fmt(v)}" for name, v in zip(robot.inertia.FIELDS, p_hat))
     law = {
         "ctc": " *     tau = M^(mu) (ddmu_r + KP e + KD de) + C^(mu, dmu) dmu + g^(mu)",
         "pcwo": " *     tau = M^(mu) (ddmu_r + 2 Lam de + Lam^2 e + K xi) + C^(mu, dmu) dmu + g^(mu)",
         "pc": " *     tau = M^(mu) (ddmu_r + 2 Lam de + Lam^2 e + K xi + eta) + C^(mu, dmu) dmu + g^(mu)",
     }[c]
-    return f"""/* rprs_{c}.h: the {C} control law of the 3-RPRS parallel manipulator, as standalone C.
+    what = f"the {robot.title}"
+    return f"""/* rprs_{c}.h: the {C} control law of {what}, as standalone C.
  *
  * Generated by rprs {m["rprs_version"]} with CasADi {m["casadi_version"]} ('rprs export-controller').
  * The law is the toolkit's own (rprs.control.laws.control_law, SPEC sections 4 and 5) with the
@@ -311,9 +239,9 @@ def _header(c: str, m: dict, geom: Geometry, p_hat: np.ndarray) -> str:
  *   controller      {NAMES[c]}
  *   gains           {gains} (each times the 6 x 6 identity)
  *   estimate scale  {_fmt(m["estimate_scale"])}: the controller's masses and inertias are the design's times this
- *   model estimate  (kg, kg m^2)
+ *   model estimate  (SI: masses in kg, inertias in kg m^2, offsets in m)
 {est}
- *   design          {m["design"]}: {_design_text(geom)}
+ *   design          {m["design"]}: {design_text(geom)}
  *   Ts              {_fmt(m["Ts"])} s: the control period; the integrators advance by Ts every call
  *
  * The law, with e = mu_r - mu, de = dmu_r - dmu (mu, dmu as measured):
@@ -328,7 +256,7 @@ def _header(c: str, m: dict, geom: Geometry, p_hat: np.ndarray) -> str:
  *   ref     [mu_r (6), dmu_r (6), ddmu_r (6)]: the reference pose, rate and acceleration (m/s^2, rad/s^2)
  *   state   [E (6): integral of e (m s, rad s), Z (6): integral of xi (m, rad)]; zero at the start
  *   tau     task-space effort [Fx, Fy, Fz (N), then N m about alpha, beta, gamma]
- *   rho     joint efforts J^-T tau in q = [theta1, theta2, theta3 (N m), d1, d2, d3 (N)]
+ *   rho     joint efforts J^-T tau in q = [{_joint_list(robot)}]
  *
  * No malloc, no CasADi, no Python: rprs_{c}.c needs the C99 library and libm only. Its work array is
  * static (RPRS_{C}_SZ_W doubles), so a call is not reentrant: call it from one control loop (or
@@ -450,7 +378,7 @@ int rprs_{c}_sz_w(void) {{ return RPRS_{C}_SZ_W; }}
 """
 
 
-def _source(c: str, law, obs) -> str:
+def _source(c: str, law, obs, robot: Robot) -> str:
     import tempfile
 
     import casadi as ca
@@ -464,7 +392,7 @@ def _source(c: str, law, obs) -> str:
     with tempfile.TemporaryDirectory() as tmp:
         gen.generate(tmp + "/")
         generated = Path(tmp, f"{name}.c").read_text()
-    return f"""/* rprs_{c}.c: the {c.upper()} control law of the 3-RPRS, generated by rprs (see rprs_{c}.h). */
+    return f"""/* rprs_{c}.c: the {c.upper()} control law of the {robot.title}, generated by rprs (see rprs_{c}.h). */
 
 /* CasADi's calling convention passes integer work, a memory slot and, for the observer, real work
  * that this law does not use: the unused-parameter warning is silenced for the generated part only. */
@@ -637,9 +565,6 @@ int main(int argc, char **argv) {{
 """
 
 
-# ----------------------------------------------------------------------------- export
-
-
 @dataclass
 class Export:
     """What ``export_controller`` wrote: the folder, its files, and the manifest."""
@@ -655,17 +580,23 @@ def _sha(text: str) -> str:
 
 def generate(
     controller: str,
-    geom: Geometry,
+    geom,
     *,
     estimate_scale: float = 0.9,
-    inertia: Inertia = TABLE2,
+    inertia=None,
     gains: Gains = Gains(),
     Ts: float = TS,
     design: str | None = None,
-    path: str = "polygon",
+    path="polygon",
     steps: int = REFERENCE_STEPS,
+    shift_z: float = 0.0,
 ) -> tuple[dict[str, str], dict]:
     """The exported files' text by name, and the manifest; writes nothing (see ``export_controller``).
+
+    ``geom`` is any robot's design, ``inertia`` its true bodies (default its robot's own), which the
+    estimate scales; the reference run follows ``path`` (a name or a ReferencePath) raised by
+    ``shift_z`` m (``reference_path``: the 6-UPS's paths are SPEC section 6's 0.30 m higher). The
+    manifest names the robot ("robot"), and ``load_law`` refuses the law for another robot's design.
 
     Raises
     ------
@@ -678,25 +609,35 @@ def generate(
     """
     import casadi as ca
 
-    from rprs import __version__
+    from rprs.util import version
 
-    _check(controller, Ts)
+    check(controller, Ts)
     check_steps(steps)
     c = controller
+    robot = robot_of(geom)
+    inertia = robot.inertia() if inertia is None else inertia
     p_hat = inertia.scaled(estimate_scale).vector()
     law = law_function(c, geom, p_hat, gains, Ts)
     obs = observer_function(c, gains)
     if law.sz_iw() or obs.sz_iw():
         raise RuntimeError("the generated law needs integer work; the wrapper provides none")
+    the_path = reference_path(path, shift_z)
     rec = recorded_run(
-        c, geom, estimate_scale=estimate_scale, inertia=inertia, gains=gains, Ts=Ts, path=path, steps=steps
+        c, geom, estimate_scale=estimate_scale, inertia=inertia, gains=gains, Ts=Ts, path=the_path, steps=steps
     )
+    # The path as the user named it (SPEC's by name, a trajectory by its file), else the path's own name.
+    reference = {"file": REFERENCE, "path": path if isinstance(path, str) else the_path.name, "steps": steps}
+    reference |= {"seed": 0, "disturbances": "on"}
+    dz = the_path.describe().get("shift_z", 0.0) if hasattr(the_path, "describe") else 0.0
+    if dz:
+        reference["shift_z"] = float(dz)
     manifest = {
         "format": FORMAT,
-        "rprs_version": __version__,
+        "rprs_version": version(),
         "casadi_version": ca.__version__,  # type: ignore[attr-defined]  # not in casadi's stub
         "controller": c,
-        "design": design or next((k for k, g in DESIGNS.items() if g == geom), "custom"),
+        "robot": robot.name,
+        "design": design or next((k for k, g in robot.designs.items() if g == geom), "custom"),
         "geometry": dataclasses.asdict(geom),
         "estimate_scale": float(estimate_scale),
         "inertia": inertia.as_dict(),
@@ -707,14 +648,14 @@ def generate(
         "s_singular": S_SINGULAR,
         "sizes": {"n_state": N_STATE, "sz_w": int(max(law.sz_w(), obs.sz_w()))},
         "flops": flop_count(law),
-        "reference": {"file": REFERENCE, "path": path, "steps": steps, "seed": 0, "disturbances": "on"},
+        "reference": reference,
     }
     files = {
         f"rprs_{c}.h": _header(c, manifest, geom, p_hat),
-        f"rprs_{c}.c": _source(c, law, obs),
+        f"rprs_{c}.c": _source(c, law, obs, robot),
         "example.c": _example(c, max(steps, REFERENCE_STEPS)),
         "Makefile": _makefile(c),
-        REFERENCE: _reference_csv(rec),
+        REFERENCE: reference_csv(rec),
     }
     manifest["files"] = {name: _sha(files[name]) for name in (f"rprs_{c}.c", f"rprs_{c}.h")}
     return files, manifest
@@ -758,11 +699,11 @@ def check_export_dir(out) -> list[str]:
     ]
 
 
-def export_controller(out, controller: str, geom: Geometry, **kwargs) -> Export:
+def export_controller(out, controller: str, geom, **kwargs) -> Export:
     """Generate the standalone C of a controller into the folder ``out`` (created if needed).
 
     The folder is written whole beside ``out`` and put in its place only when complete
-    (``rprs.files.staged_dir``): an export that fails leaves an earlier one as it was, and no folder
+    (``rprs.util.files.staged_dir``): an export that fails leaves an earlier one as it was, and no folder
     where there was none. The laws of other controllers exported into ``out`` are kept; everything
     else of an earlier export (its Makefile's builds included) is replaced. The files and the folder
     are not writable by group or others, as ``load_law`` requires.
@@ -771,13 +712,13 @@ def export_controller(out, controller: str, geom: Geometry, **kwargs) -> Export:
     ----------
     out : folder to write into: new, empty or an earlier export (see ``check_export_dir``)
     controller : "ctc", "pcwo" or "pc"
-    geom : the design
+    geom : the design (any robot's)
     **kwargs : estimate_scale, inertia (the design's true inertia, which the estimate scales),
-        gains, Ts (s), design (its name for the header), path and steps (the recorded reference)
-        of ``generate``
+        gains, Ts (s), design (its name for the header), path, shift_z (m) and steps (the recorded
+        reference) of ``generate``
     """
-    from rprs.files import staged_dir, write_bytes
-    from rprs.jsonout import dumps
+    from rprs.util.files import staged_dir, write_bytes
+    from rprs.util.jsonout import dumps
 
     out = Path(out)
     keep = [name for name in check_export_dir(out) if not name.startswith(f"rprs_{controller}.")]
@@ -790,458 +731,26 @@ def export_controller(out, controller: str, geom: Geometry, **kwargs) -> Export:
         for written, text in files.items():
             write_bytes(tmp / written, text.encode())  # the bytes the manifest's hashes are of
         for p in tmp.iterdir():
-            _private_mode(p)
-    _private_mode(out)
+            private_mode(p)
+    private_mode(out)
     return Export(out, list(files), manifest)
 
 
-def _private_mode(path: Path) -> None:
-    """Take away group and other write permission, which ``load_law`` refuses (a umask of 002 grants it)."""
-    mode = stat.S_IMODE(os.stat(path).st_mode)
-    if mode & (stat.S_IWGRP | stat.S_IWOTH):
-        os.chmod(path, mode & ~(stat.S_IWGRP | stat.S_IWOTH))
-
-
-# ----------------------------------------------------------------------------- load
-
-
-def _untrusted(e: Untrusted, path: Path) -> ValueError:
-    """The refusal of an exported law another user could have changed, with what to do about it."""
-    if e.reason == str(e):  # a folder above it
-        return ValueError(f"{e}: another user could swap {path} before it is built; export into a folder of your own")
-    if "another user" in e.reason:
-        return ValueError(
-            f"{path} {e.reason}: only your own exported laws (or root's) are built and run; export it yourself"
-        )
-    if "writable by" in e.reason:
-        return ValueError(
-            f"{path} {e.reason}: its C could be changed before it is built; 'chmod go-w {path}' if it is yours"
-        )
-    return ValueError(f"{path} {e.reason}: export the law again")
-
-
-def _read_trusted(dir_fd: int, folder: Path, name: str) -> bytes | None:
-    """The bytes of ``name`` in the open folder, read through the descriptor that was checked; None if absent."""
-    try:
-        return read_trusted(dir_fd, name, root_ok=True)
-    except FileNotFoundError:
-        return None
-    except Untrusted as e:
-        if e.reason == "is a symbolic link":
-            raise ValueError(f"{folder / name} is a symbolic link: only the export's own files are built") from None
-        raise _untrusted(e, folder / name) from None
-    except OSError as e:
-        raise ValueError(f"cannot read {folder / name}: {e.strerror or e}") from None
-
-
-def _manifest_problem(m: dict, c: str) -> str | None:
-    """What is wrong with the fields of a manifest that the loader uses, or None."""
-
-    def real(x) -> bool:
-        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-    sources = {f"rprs_{c}.c", f"rprs_{c}.h"}
-    files = m.get("files")
-    if not isinstance(files, dict) or set(files) != sources or not all(isinstance(v, str) for v in files.values()):
-        return f"'files' must give the SHA-256 of {' and '.join(sorted(sources))}, and nothing else"
-    for key in ("Ts", "estimate_scale"):
-        if not real(m.get(key)):
-            return f"{key!r} is not a finite number"
-    gains = m.get("gains")
-    if not isinstance(gains, dict) or set(gains) != set(APPLIES[c]) or not all(map(real, gains.values())):
-        return f"'gains' must give {', '.join(APPLIES[c])} as finite numbers"
-    p_hat = m.get("p_hat")
-    if not isinstance(p_hat, list) or len(p_hat) != len(INERTIA_FIELDS) or not all(map(real, p_hat)):
-        return f"'p_hat' must be {len(INERTIA_FIELDS)} finite numbers"
-    return None
-
-
-def read_export(folder, controller: str) -> tuple[dict, dict[str, bytes]]:
-    """The manifest of ``controller``'s law in ``folder`` and its sources' bytes, checked against each other.
-
-    The folder is opened once and every file is read through a descriptor that was checked (the
-    user's own or root's, writable by nobody else; no symbolic link), so the bytes returned are the
-    bytes that were checked: build these, not the files again.
-
-    Raises
-    ------
-    ValueError
-        When the folder or a file is not to be trusted (naming it), the folder holds no export of
-        that controller (naming what it holds), the manifest is not one, or a source no longer
-        matches it.
-    """
-    from rprs.jsonout import loads_strict
-
-    folder = Path(folder)
-    try:
-        dir_fd = open_trusted_dir(folder, what=str(folder), root_ok=True)
-    except Untrusted as e:
-        raise _untrusted(e, folder) from None
-    except OSError:
-        raise ValueError(
-            f"--controller-lib {folder}: no such folder; write one with 'rprs export-controller'"
-        ) from None
-    try:
-        path = folder / f"rprs_{controller}.json"
-        text = _read_trusted(dir_fd, folder, path.name)
-        if text is None:
-            held = sorted(n[5:-5] for n in os.listdir(dir_fd) if n.startswith("rprs_") and n.endswith(".json"))
-            what = f"the {', '.join(held)} law" if held else "no exported law"
-            raise ValueError(
-                f"{folder} holds {what}, not the {controller} law: export it with "
-                f"'rprs export-controller --controller {controller} --out {folder}'"
-            )
-        try:
-            m = loads_strict(text.decode())
-        except ValueError as e:
-            raise ValueError(f"{path} is not a readable manifest ({e})") from None
-        fmt = m.get("format") if isinstance(m, dict) else None
-        if isinstance(fmt, str) and fmt.startswith("rprs-controller/") and fmt != FORMAT:
-            raise ValueError(f"{path} is of format {fmt}, this rprs reads {FORMAT}: export the law again")
-        if fmt != FORMAT or m.get("controller") != controller:
-            raise ValueError(f"{path} is not a manifest of the {controller} law ({FORMAT})")
-        problem = _manifest_problem(m, controller)
-        if problem:
-            raise ValueError(f"{path}: {problem}; export the law again")
-        sources = {}
-        for name, digest in m["files"].items():
-            data = _read_trusted(dir_fd, folder, name)
-            if data is None or hashlib.sha256(data).hexdigest() != digest:
-                raise ValueError(
-                    f"{folder / name} is missing or was changed since it was exported: its constants are "
-                    "no longer those of the manifest; export it again"
-                )
-            sources[name] = data
-    finally:
-        os.close(dir_fd)
-    return m, sources
-
-
-def read_manifest(folder, controller: str) -> dict:
-    """The manifest of ``controller``'s law in ``folder``, checked against its sources (see ``read_export``)."""
-    return read_export(folder, controller)[0]
-
-
-def _same_design(m: dict, geom: Geometry) -> bool:
-    try:
-        g = m["geometry"]
-        theirs = Geometry(g["r"], g["l"], g["d_max"], g["delta"], tuple(g["psi"]), g["R"])
-    except (KeyError, TypeError, ValueError):
-        return False
-    return theirs == geom and np.array_equal(theirs.vector(), geom.vector())
-
-
-class ExportedLaw:
-    """The exported C law, loaded from its shared library, as the harness runs an external law.
-
-    ``step(mu_m, dmu_m, ref) -> (tau_c, eta_hat)``: eta_hat = Gamma Z before the step's update,
-    as the built-in law reports it. Each step's return code is kept (``last_status``, and a count
-    per code name in ``status_counts``), with its joint efforts ``last_rho``. ``sizes`` are the
-    library's own (``rprs_<c>_n_state()``, ``rprs_<c>_sz_w()``), and the state is allocated from them,
-    never from the manifest; ``folder`` is where it was exported (None if not known).
-    """
-
-    _locks: dict[str, threading.Lock] = {}
-
-    def __init__(self, lib: Path, manifest: dict, folder=None):
-        self.manifest = manifest
-        self.controller, self.Ts = manifest["controller"], float(manifest["Ts"])
-        self.gains = Gains(**manifest["gains"])
-        self.library = lib
-        self.folder = None if folder is None else Path(folder)
-        self._dll = ctypes.CDLL(str(lib))
-        # dlopen gives every loader of one file the same static work array: one call at a time.
-        self._lock = self._locks.setdefault(str(lib), threading.Lock())
-        c = self.controller
-        self.sizes = {}
-        for key in ("n_state", "sz_w"):
-            try:
-                fn = getattr(self._dll, f"rprs_{c}_{key}")
-            except AttributeError:
-                raise ValueError(
-                    f"{lib.name} does not state its sizes (rprs_{c}_{key}): export the law again"
-                ) from None
-            fn.argtypes, fn.restype = [], ctypes.c_int
-            self.sizes[key] = int(fn())
-        n = self.sizes["n_state"]
-        if n != N_STATE:  # rprs_<c>_eta reads E and Z, 12 doubles, whatever the library says
-            raise ValueError(f"{lib.name} has a state of {n} doubles, not the law's {N_STATE} (E, Z): export it again")
-        # Raw pointers, with the shapes checked in step(): ndpointer's checks would cost more than the law.
-        self._step = getattr(self._dll, f"rprs_{c}_step")
-        self._step.argtypes = [ctypes.c_void_p] * 6
-        self._step.restype = ctypes.c_int
-        self._eta = getattr(self._dll, f"rprs_{c}_eta")
-        self._eta.argtypes = [ctypes.c_void_p] * 2
-        self._eta.restype = None
-        self._state = np.zeros(n)  # the C law writes it in place: never rebound
-        self._state_ptr = self._state.ctypes.data
-        self.last_status, self.last_rho = 0, np.zeros(6)
-        self.status_counts: Counter = Counter()
-
-    @property
-    def state(self) -> np.ndarray:
-        """A copy of the law's state [E (m s, rad s), Z (m, rad)]."""
-        return self._state.copy()
-
-    def reset(self) -> None:
-        """Zero the state (E = Z = 0) and the counts, as at the start of a run."""
-        self._state[:] = 0.0
-        self.status_counts.clear()
-
-    def step(self, mu_m, dmu_m, ref):
-        """One control step: measured pose (m, rad), rate, reference (18) -> (tau_c (N, N m), eta_hat)."""
-        mu = np.ascontiguousarray(mu_m, dtype=np.float64)
-        dmu = np.ascontiguousarray(dmu_m, dtype=np.float64)
-        r = np.ascontiguousarray(ref, dtype=np.float64)
-        if mu.shape != (6,) or dmu.shape != (6,) or r.shape != (18,):
-            raise ValueError(f"step takes mu_m (6,), dmu_m (6,) and ref (18,), got {mu.shape}, {dmu.shape}, {r.shape}")
-        tau, rho, eta = np.empty(6), np.empty(6), np.empty(6)
-        with self._lock:
-            self._eta(self._state_ptr, eta.ctypes.data)
-            code = int(
-                self._step(
-                    mu.ctypes.data, dmu.ctypes.data, r.ctypes.data, self._state_ptr, tau.ctypes.data, rho.ctypes.data
-                )
-            )
-        self.last_status, self.last_rho = code, rho
-        self.status_counts[STATUS.get(code, str(code))] += 1
-        return tau, eta
-
-
-def build_library(folder, controller: str) -> Path:
-    """Compile the exported sources of ``folder`` into a shared library (cached by their hash); its path.
-
-    The sources are read and checked by ``read_export``, and those bytes are what is compiled.
-    """
-    return _build(read_export(folder, controller)[1], controller)
-
-
-def _build(sources: dict[str, bytes], controller: str) -> Path:
-    from rprs.dynamics import codegen
-
-    header = {f"rprs_{controller}.h": sources[f"rprs_{controller}.h"]}
-    return codegen.c_library(sources[f"rprs_{controller}.c"], f"rprs_{controller}_exported", header, LIB_FLAGS)
-
-
-def load_law(folder, controller: str, geom: Geometry, *, Ts: float = TS, p_hat=None) -> ExportedLaw:
-    """The law exported into ``folder``, built and loaded, for a simulation of ``controller`` on ``geom``.
-
-    Parameters
-    ----------
-    folder : what ``rprs export-controller --out`` wrote; it and the files read from it must be the
-        user's own (or root's) and writable by nobody else
-    controller : the controller the simulation runs; the folder must hold its law
-    geom : the simulation's design; the law must have been exported for it
-    Ts : the simulation's control period, s; the law's must be the same
-    p_hat : (11,) the model estimate the simulation would give its controller; when given, the
-        law's must be the same (the estimate scale and the design's inertia are baked in)
-
-    Raises
-    ------
-    ValueError
-        When the folder or a file in it is not to be trusted, the folder holds no such law, it
-        was exported for another controller, design, period or estimate, or its manifest's sizes
-        are not the library's (the message says which, and what to do).
-    RuntimeError
-        When there is no C compiler, or the sources do not compile.
-    """
-    _check(controller, Ts)
-    m, sources = read_export(folder, controller)
-    if not _same_design(m, geom):
-        raise ValueError(
-            f"{folder} holds the {controller} law of design {m.get('design')} "
-            f"({_design_text_of(m)}), but the simulation runs {_design_text(geom)}: export it for "
-            "this design, or simulate the design it was exported for"
-        )
-    if not math.isclose(float(m["Ts"]), Ts, rel_tol=1e-12):
-        raise ValueError(
-            f"{folder} holds a law built for Ts = {m['Ts']:g} s, but the simulation steps at "
-            f"Ts = {Ts:g} s: export it with --ts {Ts:g}"
-        )
-    if p_hat is not None and not np.allclose(m["p_hat"], np.asarray(p_hat, dtype=float), rtol=1e-12, atol=0):
-        raise ValueError(
-            f"{folder} holds a law whose model estimate is {m['estimate_scale']:g} x the inertia of "
-            f"{m.get('design')}, not this simulation's: simulate with --estimate-scale "
-            f"{m['estimate_scale']:g} and the inertia it was exported with, or export it again"
-        )
-    lib = _build(sources, controller)
-    try:
-        law = ExportedLaw(lib, m, folder)
-    except OSError as e:  # a library that passed its checks yet does not load: build it once more
-        from rprs.dynamics import codegen
-
-        codegen.notice(
-            ("bad", str(lib)), f"{lib.name} in the cache does not load ({e}); moved aside, compiling it again"
-        )
-        codegen.move_aside(lib)
-        lib = _build(sources, controller)
-        try:
-            law = ExportedLaw(lib, m, folder)
-        except OSError as e2:
-            raise RuntimeError(f"the freshly built {lib} does not load ({e2})") from None
-    if m.get("sizes") != law.sizes:
-        raise ValueError(
-            f"{Path(folder) / f'rprs_{controller}.json'} gives the sizes {m.get('sizes')}, but the library built "
-            f"from its sources has {law.sizes}: the manifest was changed since it was exported; export it again"
-        )
-    return law
-
-
-# ----------------------------------------------------------------------------- a run in a child process
-
-
-class LawCrashed(RuntimeError):
-    """The child process that ran an external law ended without a result: the law crashed (a signal)."""
-
-
-def simulate_isolated(path, controller: str, geom: Geometry, *, law: ExportedLaw, **kwargs):
-    """``harness.simulate(path, controller, geom, law=law, **kwargs)`` in a child process, for C that may crash.
-
-    The child is a fork of this process, so it runs the same code on the same state, and the
-    numbers are those of the same call made here. Its result (or the exception it raised) comes
-    back here, and so do the law's ``status_counts``, last step and state.
-
-    Raises
-    ------
-    LawCrashed
-        When the child dies of a signal (a fault in the law's C: SIGSEGV, SIGBUS, SIGFPE, ...) or
-        ends without a result.
-    Whatever ``harness.simulate`` raises in the child (ReachError, ValueError, KeyboardInterrupt).
-    """
-    from .harness import simulate
-
-    def run():
-        res = simulate(path, controller, geom, law=law, **kwargs)
-        return res, law.status_counts, law.last_status, law.last_rho, law.state
-
-    where = f"the exported {controller} law of {law.folder or law.library}"
-    res, counts, law.last_status, law.last_rho, state = _in_child(run, where)
-    law._state[:] = state
-    law.status_counts.clear()
-    law.status_counts.update(counts)
-    return res
-
-
-def _in_child(fn, where: str):
-    """``fn()`` in a forked child: its value, or its exception raised here; LawCrashed if it dies."""
-    import pickle
-    import signal
-    import sys
-
-    if not hasattr(os, "fork"):  # no fork (Windows): in this process, unprotected
-        return fn()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: never returns into the caller's frames, whatever happens
-        code = 70
-        try:
-            os.close(r)
-            code = _child(fn, w)
-        finally:
-            os._exit(code)
-    os.close(w)
-    try:
-        with os.fdopen(r, "rb") as f:
-            data = f.read()
-        _, status = os.waitpid(pid, 0)
-    except BaseException:  # interrupted here: stop the child as this process was stopped, then reap it
-        _stop(pid)
-        raise
-    if os.WIFSIGNALED(status):
-        name = signal.Signals(os.WTERMSIG(status)).name
-        raise LawCrashed(f"the controller library crashed ({name}) running {where}; the run was stopped, no result")
-    if not data:
-        raise LawCrashed(f"the process running {where} ended (exit {os.waitstatus_to_exitcode(status)}) with no result")
-    kind, *payload = pickle.loads(data)
-    if kind == "ok":
-        return payload[0]
-    cls, args, attrs = payload
-    e = cls.__new__(cls)  # as raised in the child, without calling an __init__ that wants other arguments
-    e.args = args
-    e.__dict__.update(attrs)
-    raise e
-
-
-def _child(fn, w: int) -> int:
-    """Run ``fn`` and send its value, or its exception, through the pipe ``w``; the exit code."""
-    import faulthandler
-    import pickle
-    import signal
-    import sys
-
-    faulthandler.disable()  # a crash is reported by the parent, in one line, not as a dump of this child
-    failed: BaseException | None = None
-    out: tuple[Any, ...]
-    try:
-        out = ("ok", fn())
-    except BaseException as e:  # noqa: BLE001 - every outcome goes back to the parent, which raises it
-        failed, out = e, ("raise", type(e), e.args, dict(vars(e)))
-    try:
-        data = pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
-        pickle.loads(data)  # an exception whose parts do not come back is sent as its text
-    except Exception as err:  # noqa: BLE001
-        what = "its result" if failed is None else f"{type(failed).__name__}{failed.args}"
-        data = pickle.dumps(("raise", RuntimeError, (f"the child process could not send {what} ({err})",), {}))
-    for sig in (signal.SIGINT, signal.SIGTERM):  # the work is done: a late interrupt just ends the child
-        signal.signal(sig, signal.SIG_DFL)
-    try:
-        with os.fdopen(w, "wb") as f:
-            f.write(data)
-    except OSError:  # the parent went away (interrupted)
-        return 1
-    finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
-    return 0
-
-
-def _stop(pid: int) -> None:
-    """End the child ``pid``: SIGTERM (it cleans up, as this process does), then SIGKILL if it lingers."""
-    import signal
-    import time
-
-    try:
-        os.kill(pid, signal.SIGTERM)
-        for _ in range(200):  # up to about 2 s
-            if os.waitpid(pid, os.WNOHANG)[0]:
-                return
-            time.sleep(0.01)
-        os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
-    except (ChildProcessError, ProcessLookupError):
-        pass
-
-
-def _design_text_of(m: dict) -> str:
-    try:
-        g = m["geometry"]
-        return _design_text(Geometry(g["r"], g["l"], g["d_max"], g["delta"], tuple(g["psi"]), g["R"]))
-    except (KeyError, TypeError, ValueError):
-        return "an unreadable geometry"
-
-
 __all__ = [
-    "export_controller",
-    "generate",
-    "load_law",
-    "build_library",
+    "S_SINGULAR",
+    "REFERENCE",
+    "REFERENCE_STEPS",
+    "SHARED_NAMES",
+    "MAX_REFERENCE_STEPS",
+    "WARNING_FLAGS",
+    "UNITS",
+    "NAMES",
+    "check_steps",
     "law_function",
     "observer_function",
     "flop_count",
-    "recorded_run",
-    "read_manifest",
-    "read_export",
-    "check_export_dir",
-    "check_steps",
-    "simulate_isolated",
-    "LawCrashed",
-    "MAX_REFERENCE_STEPS",
-    "ExportedLaw",
     "Export",
-    "RecordError",
-    "S_SINGULAR",
-    "STATUS",
-    "WARNING_FLAGS",
+    "generate",
+    "check_export_dir",
+    "export_controller",
 ]

@@ -1,9 +1,11 @@
-"""One run harness for every plant: ``simulate(path, controller, geom, plant=...)``.
+"""One run harness for every plant and every robot: ``simulate(path, controller, geom, plant=...)``.
 
 The harness does the preparation once and the same way for every plant: the
 references, the noise and disturbances (SPEC section 5, chunk by chunk), the start at
-rest, the guard, the metrics and the result. A plant (``plants.CasadiPlant``,
-``mujoco_plant.MujocoPlant``) only advances a chunk of control steps.
+rest, the guard, the metrics and the result. A plant (``plants.Plant``: the task-space
+model, ``plants.CasadiPlant``, or MuJoCo's closed chain, ``mujoco_plant.MujocoPlant``) only
+advances a chunk of control steps; the harness finds it by name in ``plants.PLANT_TYPES``
+(MuJoCo is imported only for a run on it). The robot comes from the design (``robot_of(geom)``).
 
 Runs too long to hold in memory stream to a CSV file chunk by chunk (``out=``), with
 the same numbers and the same summary.
@@ -12,21 +14,25 @@ the same numbers and the same summary.
 from __future__ import annotations
 
 import math
+import re
 import time
 
 import numpy as np
 
-from rprs.dynamics import kinematics as kin
-from rprs.dynamics.params import DESIGNS, TABLE2, Friction, Geometry, Inertia, ReachLimits
-from rprs.files import staged_result
-from rprs.runtime import interrupted
+from rprs.dynamics.params import DESIGNS, Friction, Geometry
+from rprs.dynamics.pose import ReachError
+from rprs.dynamics.robot import robot_of
+from rprs.util.files import staged_result
+from rprs.util.runtime import interrupted
 
+from . import stop as rule
 from .disturbances import Disturbances, Noise
 from .laws import CONTROLLERS, TS, Gains
-from .plants import CasadiPlant, LawInputs
+from .plants import LOOPS, PLANT_TYPES, LawInputs, PlantOptions, plant_type
 from .results import GuardStop, RunStats, SimulationResult, table_columns
+from .stop import RHO_LIMIT
 
-PLANTS = ("casadi", "mujoco")
+PLANTS = tuple(PLANT_TYPES)  # the plants' names: ("casadi", "mujoco")
 # Bytes a step of an in-memory run holds (references, noise, outputs), for the memory bound.
 BYTES_PER_STEP = 8 * (18 + 12 + 6 + 12 + 6 * 5 + 2)
 
@@ -43,14 +49,22 @@ def memory_budget() -> int:
     return 4 * 2**30
 
 
-def guard(mu: np.ndarray, geom: Geometry, s=None, s0=None, rho=None, rho_limit=None):
+def _leg_of(joint_name: str) -> int:
+    """The leg a joint belongs to, from the number its name ends with ("theta2", "d2" -> 2; "L5" -> 5); 0 if none."""
+    m = re.search(r"(\d+)$", joint_name)
+    return int(m[1]) if m else 0
+
+
+def guard(mu: np.ndarray, geom, s=None, s0=None, rho=None, rho_limit=None):
     """First sample where the mechanism stops being physical, as (index, leg, cause, value), or None.
 
-    Always: the IK is undefined, a joint is on the axis, a stroke end stop is hit, or the
-    state is not finite. For a joint-actuated plant (given s0, rho and rho_limit) also: s
-    has changed sign since the start (the forward singularity was crossed) or a joint
-    effort passed rho_limit.
+    Always: the state is not finite, or the robot's own causes (``robot.guard``: for the 3-RPRS
+    the IK undefined, a joint on the axis, a stroke end stop; for the 6-UPS a travel end stop).
+    For a joint-actuated plant (given s, s0, rho and rho_limit) also the stop rule of
+    ``stop.stops``: s has changed sign since the start (the forward singularity was crossed) or
+    a joint effort passed rho_limit (or is not finite).
     """
+    robot = robot_of(geom)
     first = None
 
     def hit(k, leg, cause, value):
@@ -59,22 +73,14 @@ def guard(mu: np.ndarray, geom: Geometry, s=None, s0=None, rho=None, rho_limit=N
             first = (int(k), int(leg), cause, float(value))
 
     finite = np.all(np.isfinite(mu), axis=1)
-    if not finite.all():
-        hit(int(np.argmin(finite)), 0, "numerical blow-up: the state is not finite", math.nan)
-    sol = kin.ik(np.where(finite[:, None], mu, 0.0), geom)
-    checks = (
-        (~sol.defined & (sol.rho > 1e-9), np.abs(sol.h), "IK undefined: |C_z - delta| >= l"),
-        (sol.rho <= 1e-9, sol.rho, "spherical joint on the axis: rho = 0"),
-        (sol.d < 0, sol.d, "stroke end stop: d < 0"),
-        (sol.d > geom.d_max, sol.d, f"stroke end stop: d > d_max = {geom.d_max:g} m"),
-    )
-    for bad, value, cause in checks:
-        where = np.argwhere(bad & finite[:, None])
-        if len(where):
-            k, leg = where[0]
-            hit(k, leg + 1, cause, value[k, leg])
+    n = len(mu) if finite.all() else int(np.argmin(finite))  # rows up to the first that is not finite
+    if n < len(mu):
+        hit(n, 0, "numerical blow-up: the state is not finite", math.nan)
+    own = robot.guard(mu[:n], geom) if n else None
+    if own is not None:
+        hit(*own)
     if s0 is not None:
-        crossed = np.flatnonzero(s * s0 < 0)
+        crossed = np.flatnonzero(rule.crossed(s, s0))
         if len(crossed):
             k = crossed[0]
             hit(
@@ -84,14 +90,14 @@ def guard(mu: np.ndarray, geom: Geometry, s=None, s0=None, rho=None, rho_limit=N
                 "cannot hold the platform here",
                 s[k],
             )
-        big = np.flatnonzero(~np.all(np.abs(rho) <= rho_limit, axis=1))
+        big = np.flatnonzero(rule.NUMPY_RULE.any_joint(rule.beyond(rho, rho_limit)))
         if len(big):
             k = big[0]
             j = int(np.nanargmax(np.where(np.isfinite(rho[k]), np.abs(rho[k]), np.inf)))
-            joint = ("theta", "d")[j // 3] + str(j % 3 + 1)
+            joint = robot.joints[j].name
             hit(
                 k,
-                j % 3 + 1,
+                _leg_of(joint),
                 f"joint effort |rho_{joint}| above {rho_limit:g}: the forward singularity is near "
                 f"(s = {s[k]:.3g}); no joint effort can hold the platform there",
                 abs(rho[k, j]),
@@ -99,27 +105,15 @@ def guard(mu: np.ndarray, geom: Geometry, s=None, s0=None, rho=None, rho_limit=N
     return first
 
 
-def _make_plant(plant, geom, inertia, friction, law, compiled, rho_limit, external=None, mujoco_loop="auto"):
-    if plant == "casadi":
-        return CasadiPlant(geom, inertia, friction, law, compiled, external)
-    if external is not None:
-        raise ValueError("an external control law (law=) runs on the task-space plant only (plant='casadi')")
-    if plant == "mujoco":
-        from .mujoco_plant import MujocoPlant
-
-        return MujocoPlant(geom, inertia, friction, law, rho_limit, mujoco_loop)
-    raise ValueError(f"plant must be one of {', '.join(PLANTS)}, got {plant!r}")
-
-
 def simulate(
     path,
     controller: str = "pc",
     geom: Geometry = DESIGNS["paper-W3"],
     *,
-    plant: str = "casadi",
+    plant="casadi",
     duration: float | None = None,
     estimate_scale: float = 0.9,
-    inertia: Inertia = TABLE2,
+    inertia=None,
     payload: float = 0.0,
     friction: Friction = Friction(),
     disturbances: Disturbances = Disturbances(),
@@ -131,7 +125,7 @@ def simulate(
     rho_limit: float | None = None,
     out=None,
     progress=None,
-    limits: ReachLimits = ReachLimits(),
+    limits=None,
     law=None,
     mujoco_loop: str = "auto",
 ) -> SimulationResult:
@@ -141,44 +135,65 @@ def simulate(
     ----------
     path : a callable t -> (mu_r, dmu_r, ddmu_r), e.g. rprs.dynamics.paths.Circle()
     controller : "ctc", "pcwo" or "pc"
-    plant : "casadi" (the task-space model) or "mujoco" (the closed chain, driven through
-        its joints; it stops at a forward-singularity crossing)
+    geom : the design, any robot's (its robot comes from it; default the 3-RPRS's paper-W3)
+    plant : a name of ``plants.PLANT_TYPES``, "casadi" (the task-space model) or "mujoco" (the
+        closed chain, driven through its joints; it stops at a forward-singularity crossing), or
+        a plant factory (an object with ``from_options``, see ``plants.PlantType``)
     duration : s; default the path's own
     estimate_scale : every mass and inertia the controller believes in, times this
-    inertia : the true plant's masses and inertias (Table 2 by default)
+    inertia : the true plant's masses and inertias, the robot's inertia dataclass (default its
+        own defaults: Table 2 for the 3-RPRS, SPEC section 10's bodies for the 6-UPS)
     payload : kg at P, carried by the true plant only
+    friction : ``params.Friction``; each joint takes its kind's viscous and Coulomb terms
     disturbances : which of SPEC's disturbances are on (Disturbances.off() is deterministic mode)
     seed : seeds the one Generator of every random draw
     constant_disturbance : (6,) effort added at every step, N and N m (for observer tests)
     Ts : control period, s (SPEC: 1 ms); another value compiles another loop
-    rho_limit : joint effort (N m or N) at which a joint-actuated plant stops; default 1e5
+    rho_limit : joint effort (N m or N) at which a joint-actuated plant stops; default
+        ``stop.RHO_LIMIT`` (1e5)
     out : a CSV file to stream the time series to, chunk by chunk: the result then holds
         the metrics only, and the run's length is not bounded by memory. A run the guard
-        stops writes ``rprs.files.incomplete_name(out)`` instead and leaves ``out`` as it was
+        stops writes ``rprs.util.files.incomplete_name(out)`` instead and leaves ``out`` as it was
         (``SimulationResult.csv`` says where the rows went); an interrupted one writes nothing
     progress : called with (steps done, steps in all) after each chunk
+    limits : the robot's reach limits the design margins are reported against (default its own)
     law : an external control law in place of the built-in one (e.g. the exported C of
-        ``rprs.control.export.load_law``): an object with ``reset()`` and
+        ``rprs.control.exported.load_law``): an object with ``reset()`` and
         ``step(mu_m, dmu_m, ref) -> (tau_c, eta_hat)``; everything else is unchanged
     mujoco_loop : how plant="mujoco" runs its control periods: "auto" (in C, else in Python
         with a one-line message), "c" (in C, or RuntimeError) or "python"; the same numbers
         either way (see ``mujoco_plant.MujocoPlant``)
 
+    Returns
+    -------
+    SimulationResult
+        Its rho is the law's joint command J(mu_m)^-T tau_c at the measured pose on every plant
+        (``results.RHO_DOC``).
+
     Raises
     ------
     ReachError
-        When mu_r(0) is not a physical pose of the design (the IK is undefined, a joint is
-        on the axis, or a stroke is beyond its end).
+        When mu_r(0) is not a physical pose of the design (for the 3-RPRS: the IK is undefined,
+        a joint is on the axis, or a stroke is beyond its end; for the 6-UPS a leg beyond its travel).
     ValueError
-        For bad arguments, and for a run that would not fit in memory without ``out``.
+        For bad arguments (an inertia or limits of another robot than the design's among them),
+        and for a run that would not fit in memory without ``out``.
     """
+    robot = robot_of(geom)
+    inertia = robot.inertia() if inertia is None else inertia
+    limits = robot.limits() if limits is None else limits
+    for what, value, want in (("inertia", inertia, robot.inertia), ("limits", limits, robot.limits)):
+        if not isinstance(value, want):
+            raise ValueError(f"{what}: a design of the {robot.title} takes {want.__name__}, got {type(value).__name__}")
     n = _checked_steps(path, controller, duration, Ts, mujoco_loop, law, streamed=out is not None)
+    factory = plant_type(plant) if isinstance(plant, str) else plant
     plant_inertia = inertia.with_payload(payload)
     inputs = LawInputs(geom.vector(), inertia.scaled(estimate_scale).vector(), gains.vector(controller), Ts)
     inertia.warn_if_not_rigid()
     mu0 = _start_pose(path, geom, limits)
-    rho_limit = 1e5 if rho_limit is None else rho_limit
-    the_plant = _make_plant(plant, geom, plant_inertia, friction, inputs, compiled, rho_limit, law, mujoco_loop)
+    rho_limit = RHO_LIMIT if rho_limit is None else rho_limit
+    options = PlantOptions(compiled, rho_limit, law, mujoco_loop)
+    the_plant = factory.from_options(geom, plant_inertia, friction, inputs, options)
     the_plant.start(mu0)
     stats = RunStats(geom, limits)
     noise = Noise(disturbances, seed, n, the_plant.chunk, Ts)
@@ -194,7 +209,7 @@ def simulate(
         stop, plant_info = run(parts.append)
     else:  # a run the guard stops is no result: its rows go beside out, which stays as it was
         with staged_result(out) as staged, open(staged.tmp, "w") as f:
-            stop, plant_info = run(_csv_writer(f))
+            stop, plant_info = run(_csv_writer(f, robot))
             staged.complete = stop is None
         csv = str(staged.path)
     info = {
@@ -210,7 +225,7 @@ def simulate(
         stats,
         controller,
         getattr(path, "name", "path"),
-        plant,
+        the_plant.name,
         stop=stop,
         seconds=time.perf_counter() - started,
         info=info,
@@ -223,8 +238,6 @@ def _checked_steps(path, controller, duration, Ts, mujoco_loop, law, streamed) -
     """The run's number of control steps, after the checks that need no model (ValueError if one fails)."""
     if controller not in CONTROLLERS:
         raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
-    from .mujoco_plant import LOOPS
-
     if mujoco_loop not in LOOPS:
         raise ValueError(f"mujoco_loop must be one of {', '.join(LOOPS)}, got {mujoco_loop!r}")
     if not (math.isfinite(Ts) and 1e-6 <= Ts <= 0.1):
@@ -249,15 +262,15 @@ def _checked_steps(path, controller, duration, Ts, mujoco_loop, law, streamed) -
     return n
 
 
-def _start_pose(path, geom: Geometry, limits: ReachLimits) -> np.ndarray:
+def _start_pose(path, geom, limits) -> np.ndarray:
     """mu_r(0), or ReachError (leg, limit, value, bound) when the design cannot take it."""
     mu0 = path(np.zeros(1))[0][0]
     start_hit = guard(mu0[None], geom)
     if start_hit is not None or not np.all(np.isfinite(mu0)):
-        report = kin.check_pose(mu0, geom, limits) if np.all(np.isfinite(mu0)) else None
+        report = robot_of(geom).check_pose(mu0, geom, limits) if np.all(np.isfinite(mu0)) else None
         if report is None or not report.violations:
             raise ValueError(f"the path's start pose is not physical: {start_hit[2] if start_hit else mu0}")
-        raise kin.ReachError(report.violations, mu0, prefix="the path's start pose mu_r(0): ")
+        raise ReachError(report.violations, mu0, prefix="the path's start pose mu_r(0): ")
     return mu0
 
 
@@ -311,7 +324,7 @@ def _series(parts: list) -> dict:
     }
 
 
-def _csv_writer(f):
+def _csv_writer(f, robot):
     """A ``keep`` that appends each chunk's rows to the open CSV file f, the header first (so that a run
     stopped at its first sample still leaves a CSV with its header, as an in-memory run's would)."""
     from rprs.dynamics.numtext import format_rows
@@ -321,7 +334,7 @@ def _csv_writer(f):
     def write(piece) -> None:
         if len(piece[0]) or header[0]:
             t, mu_r, mu, _, tau, eta, rho, s = piece
-            cols = table_columns(t, mu_r, mu, tau, eta, rho, s)
+            cols = table_columns(t, mu_r, mu, tau, eta, rho, s, robot)
             if header[0]:
                 f.write(",".join(cols) + "\n")
             f.write(format_rows(np.column_stack(list(cols.values()))))  # as SimulationResult.to_csv writes
@@ -330,4 +343,4 @@ def _csv_writer(f):
     return write
 
 
-__all__ = ["simulate", "guard", "PLANTS", "memory_budget"]
+__all__ = ["simulate", "guard", "PLANTS", "RHO_LIMIT", "memory_budget"]

@@ -13,11 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rprs.dynamics.params import check_non_negative
+from rprs.dynamics.params import TS, check_non_negative
 
 CONTROLLERS = ("ctc", "pcwo", "pc")
-TS = 1e-3  # s, control period (SPEC section 5)
 N_STATE = 12  # the law's own state: E (integral of e) and Z (integral of xi)
+N_GAINS = 30  # the gains the compiled law takes: K_P, K_D, K, Lam, Gamma, each a 6-vector
 
 
 @dataclass(frozen=True)
@@ -39,13 +39,13 @@ class Gains:
             raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
         on = {"ctc": (1, 1, 0, 0, 0), "pcwo": (0, 0, 1, 1, 0), "pc": (0, 0, 1, 1, 1)}[controller]
         vals = (self.KP, self.KD, self.K, self.Lam, self.Gamma)
-        return np.repeat([v * o for v, o in zip(vals, on)], 6).astype(float)
+        return np.repeat([v * o for v, o in zip(vals, on)], N_GAINS // 5).astype(float)
 
 
 def control_law(f, mu_m, dmu_m, ref, E, Z, geo, p_hat, gains, Ts):
     """The one law behind CTC, PCWO and PC (see the module docstring), as CasADi expressions.
 
-    f are the model library's symbolic Functions (geometry as an input); mu_m, dmu_m what
+    f are a robot's model library's symbolic Functions (geometry as an input); mu_m, dmu_m what
     the controller measures; ref the 18 references [mu_r, dmu_r, ddmu_r]; E, Z the
     integrals of e and xi. Returns tau_c, E_next, Z_next, eta_hat.
     """
@@ -64,4 +64,4 @@ def control_law(f, mu_m, dmu_m, ref, E, Z, geo, p_hat, gains, Ts):
     return tau_c, E + Ts * e, Z + Ts * xi, eta
 
 
-__all__ = ["CONTROLLERS", "TS", "N_STATE", "Gains", "control_law"]
+__all__ = ["CONTROLLERS", "TS", "N_STATE", "N_GAINS", "Gains", "control_law"]

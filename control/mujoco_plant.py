@@ -1,17 +1,17 @@
-"""The same robot in MuJoCo, generated from the parameter dataclasses: an independent plant.
+"""Any robot in MuJoCo, generated from its design: an independent plant, and an independent check of the model.
 
-Each leg is a tree: a hinge about z carries the circular slider (body a), a slide
-carries the linear slider (body b), and a hinge about the arm's tangential axis
-carries the link. The platform is a free body; each spherical joint is an equality
-``connect`` between a site at the link's end and a site on the platform. The tree is
-laid out at the home pose with the joints' ``ref`` set there, so the model's default
-configuration already closes the chain (the exported file opens assembled).
+A robot gives its own MuJoCo model (``robot.mjcf``: each leg a tree whose actuated joints are
+named as ``robot.joints``, the platform a free body named "platform", each leg closed by an
+equality constraint), how to assemble it at a pose (``robot.set_pose``) and the closed-chain map
+Phi(mu): mu_dot -> MuJoCo's qvel (``robot.mujoco_rates``). This module does the rest, the same
+way for every robot:
 
-Geoms are for looks only (no contacts; every body's inertia is given explicitly).
-``task_space_terms`` projects MuJoCo's mass matrix and gravity to task space through
-the closed-chain map Phi (mu_dot -> the 15 joint rates), to compare with ours;
-``MujocoPlant`` runs the same compiled control law with MuJoCo as the plant, a chunk of
-control periods at a time in C (``mujoco_loop.c``, beside this file), or in Python.
+- ``load`` compiles the model and writes the design's exact platform inertia past MuJoCo's
+  compiler; ``export_mjcf`` writes it as a file for MuJoCo's own tools;
+- ``task_space_terms`` projects MuJoCo's mass matrix and gravity to task space through Phi, to
+  compare with the toolkit's model;
+- ``MujocoPlant`` runs the same control law with MuJoCo as the plant, a chunk of control
+  periods at a time in C (``mujoco_loop.c``, beside this file), or in Python.
 """
 
 from __future__ import annotations
@@ -21,17 +21,16 @@ from pathlib import Path
 
 import numpy as np
 
-from rprs.dynamics.kinematics import ik, joint_point_offsets
-from rprs.dynamics.params import TABLE2, Geometry, Inertia
-from rprs.dynamics.pose import casadi_ops, omega_body, rotation, rotation_sx
-from rprs.dynamics.robots.rprs import ROBOT, SymbolicGeometry
-from rprs.runtime import memo, warn_once
+from rprs.dynamics.equations import library
+from rprs.dynamics.params import PSI
+from rprs.dynamics.pose import omega_body, rotation_sx
+from rprs.dynamics.robot import get, robot_of
+from rprs.util.runtime import memo, warn_once
 
-from .plants import Chunk, LawInputs
-
-AXIAL = 1e-9  # kg m^2: a slender link's axial inertia, which MuJoCo needs positive
-RHO_LIMIT = 1e5  # N m or N: a joint effort beyond this means the forward singularity is near
-LOOPS = ("auto", "c", "python")  # how MujocoPlant runs its control periods
+from . import stop as rule
+from .laws import N_GAINS, TS, control_law
+from .plants import CHUNK, LOOPS, Chunk, LawInputs, PlantOptions, library_name
+from .stop import RHO_LIMIT
 
 
 class ModelError(ValueError):
@@ -49,121 +48,43 @@ def compile_mjcf(text: str):
         raise ModelError(f"MuJoCo cannot load the model of this design: {why}") from None
 
 
-def _f(x) -> str:
-    """A number for MJCF: the shortest text that reads back as the same double."""
-    return repr(float(x))
+def home_pose(geom) -> np.ndarray:
+    """The pose a design's model is laid out at: its robot's ``home`` (m, rad)."""
+    return robot_of(geom).home(geom)
 
 
-def home_pose(geom: Geometry) -> np.ndarray:
-    """The pose the model is laid out at: centred, level, the links at half their reach in height."""
-    return np.array([0.0, 0.0, geom.delta + 0.5 * geom.l, 0.0, 0.0, 0.0])
-
-
-def valid_platform_inertia(inertia: Inertia) -> tuple[float, float, float]:
-    """Table 2's platform inertia where MuJoCo accepts it: each diagonal entry at most the sum of the others."""
-    a, b, c = inertia.I_px, inertia.I_py, inertia.I_pz
-    return min(a, b + c), min(b, a + c), min(c, a + b)
-
-
-def mjcf(
-    geom: Geometry,
-    inertia: Inertia = TABLE2,
-    timestep: float = 1e-3,
-    axial: float = AXIAL,
-    platform_inertia=(1.0, 1.0, 1.0),
-    comment: str = "",
-) -> str:
-    """MJCF text for a design. The platform gets ``platform_inertia``; see load() for the true one.
-
-    Bodies a and b only ever turn about the base z axis, so their x and y inertias never
-    enter the dynamics: they are set to I/2 to satisfy MuJoCo's triangle check.
-    """
-    R, l = geom.slider_radius, geom.l
-    i = inertia
-    sol = ik(home_pose(geom), geom)
-    legs = []
-    for k, psi in enumerate(geom.psi):
-        d0, phi0 = float(sol.d[k]), float(sol.phi[k])
-        legs.append(f"""
-    <body name="arm{k}" pos="0 0 0" euler="0 0 {_f(psi)}">
-      <joint name="theta{k}" type="hinge" axis="0 0 1"/>
-      <inertial pos="{_f(R)} 0 0" mass="{_f(i.m_a)}" diaginertia="{_f(i.I_a / 2)} {_f(i.I_a / 2)} {_f(i.I_a)}"/>
-      <geom class="look" type="capsule" fromto="0 0 0 {_f(R)} 0 0" size="0.006" rgba="0.5 0.5 0.55 1"/>
-      <geom class="look" type="box" pos="{_f(R)} 0 0" size="0.02 0.03 0.012" rgba="0.3 0.3 0.35 1"/>
-      <body name="slider{k}" pos="{_f(d0)} 0 0">
-        <joint name="d{k}" type="slide" axis="1 0 0" ref="{_f(d0)}"/>
-        <inertial pos="0 0 0" mass="{_f(i.m_b)}" diaginertia="{_f(i.I_b / 2)} {_f(i.I_b / 2)} {_f(i.I_b)}"/>
-        <geom class="look" type="box" size="0.025 0.018 0.012" rgba="0.85 0.45 0.1 1"/>
-        <body name="link{k}" pos="0 0 {_f(geom.delta)}" euler="0 {_f(phi0)} 0">
-          <joint name="phi{k}" type="hinge" axis="0 1 0" ref="{_f(phi0)}"/>
-          <inertial pos="{_f(-l / 2)} 0 0" mass="{_f(i.m_l)}" diaginertia="{_f(axial)} {_f(i.I_l)} {_f(i.I_l)}"/>
-          <site name="tip{k}" pos="{_f(-l)} 0 0"/>
-          <geom class="look" type="capsule" fromto="0 0 0 {_f(-l)} 0 0" size="0.007" rgba="0.2 0.45 0.8 1"/>
-        </body>
-      </body>
-    </body>""")
-    sites = "".join(
-        f'\n      <site name="joint{k}" pos="{_f(c[0])} {_f(c[1])} {_f(c[2])}"/>'
-        for k, c in enumerate(geom.attachments)
-    )
-    connects = "".join(
-        f'\n    <connect site1="tip{k}" site2="joint{k}" solref="0.002 1" solimp="0.9999 0.9999 0.001"/>'
-        for k in range(3)
-    )
-    motors = "".join(f'\n    <motor joint="{j}{k}"/>' for j in ("theta", "d") for k in range(3))
-    m_p = i.m_p + i.payload
-    Ip = " ".join(_f(v) for v in platform_inertia)
-    z0 = home_pose(geom)[2]
-    return f"""<mujoco model="3-RPRS">{comment}
-  <compiler angle="radian" autolimits="true"/>
-  <option timestep="{_f(timestep)}" integrator="RK4" gravity="0 0 -9.81"/>
-  <default>
-    <default class="look"><geom contype="0" conaffinity="0" group="1"/></default>
-  </default>
-  <visual><global offwidth="960" offheight="720"/></visual>
-  <worldbody>
-    <light pos="0 -1 2" dir="0 0.5 -1" diffuse="0.9 0.9 0.9"/>
-    <camera name="view" pos="0.9 -0.9 0.42" xyaxes="0.707 0.707 0 -0.148 0.148 0.978"/>
-    <geom class="look" type="cylinder" pos="0 0 -0.015" size="{_f(R * 1.05)} 0.005" rgba="0.75 0.75 0.78 1"/>
-    <geom class="look" type="cylinder" pos="0 0 0" size="0.02 0.02" rgba="0.3 0.3 0.3 1"/>{"".join(legs)}
-    <body name="platform" pos="0 0 {_f(z0)}">
-      <freejoint name="platform"/>
-      <inertial pos="0 0 0" mass="{_f(m_p)}" diaginertia="{Ip}"/>{sites}
-      <geom class="look" type="cylinder" size="{_f(geom.r * 1.15)} 0.005" rgba="0.8 0.8 0.2 1"/>
-    </body>
-  </worldbody>
-  <equality>{connects}
-  </equality>
-  <actuator>{motors}
-  </actuator>
-</mujoco>
-"""
-
-
-def export_mjcf(geom: Geometry, inertia: Inertia = TABLE2, timestep: float = 1e-3) -> str:
+def export_mjcf(geom, inertia=None, timestep: float = 1e-3) -> str:
     """The model as a file for MuJoCo's own tools (``python -m mujoco.viewer --mjcf robot.xml``).
 
     MuJoCo's compiler rejects an inertia that breaks the rigid-body triangle inequality,
     as Table 2's platform diag(0.2, 0.02, 0.03) does; the file then carries the nearest
-    one it accepts, and a comment says so.
-    """
-    from rprs import __version__
+    one it accepts, and a comment says so, with what else the file changes from the model
+    (``robot.mjcf_notes``).
 
-    valid = valid_platform_inertia(inertia)
+    Parameters
+    ----------
+    geom : the design (any robot's)
+    inertia : its bodies (default the robot's own)
+    timestep : MuJoCo's step, s
+    """
+    from rprs.util import version
+
+    robot = robot_of(geom)
+    inertia = robot.inertia() if inertia is None else inertia
+    valid = inertia.valid_platform_inertia
     exact = (inertia.I_px, inertia.I_py, inertia.I_pz)
-    g = geom
+    default = robot.inertia()
+    named = robot.design_text(geom).removeprefix(f"{robot.title}: ")  # the base Robot's text names the robot
     lines = [
-        f"generated by rprs {__version__}: design r = {_f(g.r)} m, l = {_f(g.l)} m, d_max = {_f(g.d_max)} m, "
-        f"delta = {_f(g.delta)} m, R = {_f(g.slider_radius)} m.",
+        f"generated by rprs {version()}: {robot.title} design {named}.",
         (
-            "Every body carries Table 2's mass and inertia"
-            if inertia == TABLE2
+            f"Every body carries the {robot.title}'s default mass and inertia"
+            if inertia == default
             else "Every body carries the design's own mass and inertia"
         )
         + ", with these changes:",
-        f"- the links' axial inertia is {AXIAL:g} kg m^2 (a slender rod has none; MuJoCo needs it positive);",
-        "- bodies a and b turn only about z, so their unused x and y inertias are I/2 (MuJoCo's check);",
     ]
+    lines += robot.mjcf_notes(geom, inertia)
     if valid != exact:
         lines.append(
             f"- the platform's diag{exact} breaks the rigid-body triangle inequality, which MuJoCo's "
@@ -171,30 +92,55 @@ def export_mjcf(geom: Geometry, inertia: Inertia = TABLE2, timestep: float = 1e-
             "toolkit's own co-simulation writes the exact values into the compiled model instead "
             "(rprs.control.mujoco_plant.load)."
         )
+    if len(lines) == 2:
+        lines[1] = lines[1].removesuffix(", with these changes:") + "."
     lines.append("The tree is laid out at the home pose with each joint's ref there, so the chain opens closed.")
     comment = "\n  <!--\n" + "\n".join(f"    {line}" for line in lines) + "\n  -->"
-    return mjcf(geom, inertia, timestep, platform_inertia=valid, comment=comment)
+    text = robot.mjcf(geom, inertia, timestep)
+    tag = text.index(">", text.index("<mujoco")) + 1  # the comment goes right after the opening tag
+    return text[:tag] + comment + text[tag:]
 
 
-def load(geom: Geometry, inertia: Inertia = TABLE2, timestep: float = 1e-3, axial: float = AXIAL):
-    """Compile the model and write the true platform inertia after MuJoCo's own checks.
+def mjcf(geom, inertia=None, timestep: float = 1e-3, **options) -> str:
+    """The MJCF text of a design's model, its robot's (``robot.mjcf``; ``options`` are the robot's own)."""
+    robot = robot_of(geom)
+    return robot.mjcf(geom, robot.inertia() if inertia is None else inertia, timestep, **options)
+
+
+def load(geom, inertia=None, timestep: float = 1e-3, **mjcf_options):
+    """Compile a design's model (``robot.mjcf``) and write the exact platform inertia after MuJoCo's own checks.
 
     Table 2's diag(0.2, 0.02, 0.03) breaks the rigid-body triangle inequality, so the
     compiler rejects it; the dynamics do not care, so it is written into the compiled model.
+
+    Parameters
+    ----------
+    geom : the design (any robot's)
+    inertia : its bodies (default the robot's own)
+    timestep : MuJoCo's step, s
+    **mjcf_options : passed on to ``robot.mjcf`` (the 3-RPRS's ``axial``, kg m^2)
+
+    Returns
+    -------
+    (mujoco.MjModel, mujoco.MjData)
+        At the model's default configuration, assembled at the robot's home pose.
     """
     import mujoco
 
-    model = compile_mjcf(mjcf(geom, inertia, timestep, axial))
+    robot = robot_of(geom)
+    inertia = robot.inertia() if inertia is None else inertia
+    model = compile_mjcf(mjcf(geom, inertia, timestep, **mjcf_options))
     exact = (inertia.I_px, inertia.I_py, inertia.I_pz)
     if min(exact) < mujoco.mjMINVAL:  # written past the compiler, so held to its bound here
         raise ModelError(
             f"MuJoCo cannot load the model of this design: the platform's inertia diag{exact} kg m^2 has an "
             f"entry below MuJoCo's smallest, mjMINVAL = {mujoco.mjMINVAL:g}"
         )
-    b = model.body("platform").id
-    model.body_inertia[b] = [inertia.I_px, inertia.I_py, inertia.I_pz]
+    model.body_inertia[model.body("platform").id] = exact
     data = mujoco.MjData(model)
     mujoco.mj_setConst(model, data)  # MuJoCo 4 caches quantities derived from the inertias
+    mujoco.mj_resetData(model, data)  # mj_setConst leaves qpos at zero: back to qpos0, assembled
+    mujoco.mj_forward(model, data)
     if not inertia.is_rigid_body_platform:
         warn_once(
             "mujoco platform inertia", "MuJoCo model: platform inertia written after compilation; no rigid body has it"
@@ -202,60 +148,28 @@ def load(geom: Geometry, inertia: Inertia = TABLE2, timestep: float = 1e-3, axia
     return model, data
 
 
-def joint_order(model) -> list[int]:
-    """qpos addresses of theta0-2, d0-2, phi0-2, then the free joint's 7."""
-    names = [f"{j}{k}" for j in ("theta", "d", "phi") for k in range(3)]
-    return [model.joint(n).qposadr[0] for n in names] + [model.joint("platform").qposadr[0]]
+def set_pose(model, data, geom, mu, dmu=None) -> None:
+    """Assemble the closed chain at pose mu (and rates dmu) with the design's robot (``robot.set_pose``)."""
+    robot_of(geom).set_pose(model, data, geom, mu, dmu)
 
 
-def set_pose(model, data, geom: Geometry, mu, dmu=None) -> None:
-    """Assemble the closed chain at pose mu (and rates dmu) from our IK and Phi."""
-    import mujoco
+def task_space_terms(model, data, geom, mu):
+    """MuJoCo's mass matrix and gravity projected to task space at mu: Phi^T M_q Phi and Phi^T g_q.
 
-    mu = np.asarray(mu, dtype=float)
-    sol = ik(mu, geom)
-    adr = joint_order(model)
-    for k in range(3):
-        data.qpos[adr[k]] = sol.theta[k] - geom.psi[k]
-        data.qpos[adr[3 + k]] = sol.d[k]
-        data.qpos[adr[6 + k]] = sol.phi[k]
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, rotation(mu[3:]).ravel())
-    data.qpos[adr[9] : adr[9] + 3] = mu[:3]
-    data.qpos[adr[9] + 3 : adr[9] + 7] = quat
-    data.qvel[:] = 0 if dmu is None else phi_map(geom)(mu) @ np.asarray(dmu, dtype=float)
-    mujoco.mj_forward(model, data)
+    Phi = ``robot.mujoco_rates(geom, mu)`` maps mu_dot to qvel in MuJoCo's own dof order.
 
-
-@memo
-def phi_map(geom: Geometry):
-    """Phi(mu): mu_dot -> the 15 joint rates [theta_dot, d_dot, phi_dot, v_world, w_body]."""
-    import casadi as ca
-
-    mu, dmu = ca.SX.sym("mu", 6), ca.SX.sym("dmu", 6)
-    parts = ca.vertsplit(mu)
-    q = ROBOT.ik_sx(mu, SymbolicGeometry(ca.DM(geom.vector()), geom.psi))
-    offsets = joint_point_offsets(parts[3], parts[4], parts[5], geom.r, geom.psi, casadi_ops())
-    phis = ca.vertcat(*[ca.asin((mu[2] + off[2] - geom.delta) / geom.l) for off in offsets])
-    w_body = omega_body(rotation_sx(mu[3], mu[4], mu[5]), mu, dmu)
-    rates = ca.vertcat(ca.jacobian(q, mu) @ dmu, ca.jacobian(phis, mu) @ dmu, dmu[:3], w_body)
-    f = ca.Function("phi", [mu], [ca.jacobian(rates, dmu)])
-    return lambda m: np.array(f(m))
-
-
-def task_space_terms(model, data, geom: Geometry, mu):
-    """MuJoCo's mass matrix and gravity projected to task space: Phi^T M_q Phi and Phi^T g_q."""
+    Returns
+    -------
+    (numpy.ndarray (6, 6), numpy.ndarray (6,))
+        In kg, kg m, kg m^2 and N, N m, conjugate to mu.
+    """
     import mujoco
 
     set_pose(model, data, geom, mu)
-    # Columns of Phi are in our joint order; MuJoCo's dofs follow its own.
-    dof = [model.jnt_dofadr[model.joint(f"{j}{k}").id] for j in ("theta", "d", "phi") for k in range(3)]
-    free = model.jnt_dofadr[model.joint("platform").id]
-    order = dof + list(range(free, free + 6))
     Mq = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, Mq)  # MuJoCo 4: (m, d, dst)
-    Phi = phi_map(geom)(mu)
-    Mq, gq = Mq[np.ix_(order, order)], data.qfrc_bias[order]  # qfrc_bias at rest is gravity alone
+    Phi = robot_of(geom).mujoco_rates(geom, mu)
+    gq = data.qfrc_bias  # at rest qfrc_bias is gravity alone
     return Phi.T @ Mq @ Phi, Phi.T @ gq
 
 
@@ -263,28 +177,32 @@ def task_space_terms(model, data, geom: Geometry, mu):
 
 
 @memo
-def mujoco_controller(Ts: float = 1e-3, psi=None, compiled: bool = True):
-    """The compiled law for the joint-space plant, one call a control period (every design).
+def mujoco_controller(Ts: float = TS, layout=PSI, compiled: bool = True, robot: str = "rprs"):
+    """A robot's compiled law for the joint-space plant, one call a control period (every design of that robot).
 
     Inputs: meas (13 = P, quaternion w x y z, linear velocity in the world frame, angular
-    velocity in the body frame), noise (12), ref (18), E, Z, geo (5), p_hat, gains, dist (6).
-    It converts the platform's state to mu and Euler rates, adds the measurement noise,
-    applies the same law as the task-space plant, and returns rho = J^-T (tau_c + tau_d)
-    at the measured pose, with tau_c, E, Z, eta_hat, the noise-free mu, dmu, and s(mu).
+    velocity in the body frame), noise (12), ref (18), E, Z, geo (robot.n_geo), p_hat (robot.n_p),
+    gains (30), dist (6), s0 (s at the run's first sample; 0 until it is known), rho_limit (N m or N).
+    It converts the platform's state to mu and Euler rates, adds the measurement noise, applies
+    the same law as the task-space plant, and returns
+
+    - u = J(mu_m)^-T (tau_c + tau_d): what the actuators apply (the disturbance acts through them);
+    - rho = J(mu_m)^-T tau_c: the law's joint command at the measured pose (``results.RHO_DOC``);
+    - tau_c, E, Z, eta_hat, the noise-free mu and dmu, s(mu) at the true pose;
+    - stop: 1 where the stop rule ``stop.stops(s, s0, rho, rho_limit)`` fires, else 0.
     """
     import casadi as ca
 
     from rprs.dynamics import codegen
-    from rprs.dynamics.equations import DEFAULT_FORMULATION, N_GEO, N_P, library
-    from rprs.dynamics.params import PSI
 
-    from .laws import control_law
-
-    f = library(DEFAULT_FORMULATION, PSI if psi is None else psi, compiled=False).symbolic
+    rob = get(robot)
+    f = library(None, tuple(layout), compiled=False, robot=rob.name).symbolic
     meas, noise, ref = ca.SX.sym("meas", 13), ca.SX.sym("noise", 12), ca.SX.sym("ref", 18)
     E, Z, geo, ph, k, dist = (
-        ca.SX.sym(n, m) for n, m in (("E", 6), ("Z", 6), ("geo", N_GEO), ("p_hat", N_P), ("gains", 30), ("dist", 6))
+        ca.SX.sym(n, m)
+        for n, m in (("E", 6), ("Z", 6), ("geo", rob.n_geo), ("p_hat", rob.n_p), ("gains", N_GAINS), ("dist", 6))
     )
+    s0, rho_limit = ca.SX.sym("s0"), ca.SX.sym("rho_limit")
     w, x, y, z = (meas[3 + i] for i in range(4))
     R = ca.vertcat(
         ca.horzcat(1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
@@ -300,12 +218,18 @@ def mujoco_controller(Ts: float = 1e-3, psi=None, compiled: bool = True):
     dmu = ca.vertcat(meas[7:10], ca.solve(Em, meas[10:13]))
     mu_m, dmu_m = mu + noise[:6], dmu + noise[6:]
     tau_c, E_next, Z_next, eta = control_law(f, mu_m, dmu_m, ref, E, Z, geo, ph, k, Ts)
-    rho = f["joint_efforts"](mu_m, tau_c + dist, geo)
+    u = f["joint_efforts"](mu_m, tau_c + dist, geo)
+    rho = f["joint_efforts"](mu_m, tau_c, geo)
     s = f["singularity"](mu, geo)
+    stop = rule.stops(s, s0, rho, rho_limit, rule.casadi_rule())
     fn = ca.Function(
-        "mujoco_controller", [meas, noise, ref, E, Z, geo, ph, k, dist], [rho, tau_c, E_next, Z_next, eta, mu, dmu, s]
+        "mujoco_controller",
+        [meas, noise, ref, E, Z, geo, ph, k, dist, s0, rho_limit],
+        [u, rho, tau_c, E_next, Z_next, eta, mu, dmu, s, stop],
+        ["meas", "noise", "ref", "E", "Z", "geo", "p_hat", "gains", "dist", "s0", "rho_limit"],
+        ["u", "rho", "tau_c", "E_next", "Z_next", "eta_hat", "mu", "dmu", "s", "stop"],
     )
-    return codegen.compile_library([fn], "rprs_mujoco_controller")[0] if compiled else fn
+    return codegen.compile_library([fn], library_name(rob.name, "mujoco_controller"))[0] if compiled else fn
 
 
 def _mujoco_c_flags():
@@ -332,8 +256,8 @@ def _mujoco_c_flags():
 
 
 @memo
-def mujoco_loop(Ts: float = 1e-3, psi=None):
-    """The co-simulation loop in C (``mujoco_loop.c``) with the controller's generated C, built once.
+def mujoco_loop(Ts: float = TS, layout=PSI, robot: str = "rprs"):
+    """A robot's co-simulation loop in C (``mujoco_loop.c``) with its controller's generated C, built once.
 
     Returns the ctypes function ``rprs_mujoco_loop`` (see the C file for its arguments),
     or a one-line reason why it is not available: no compiler, RPRS_NO_COMPILE, a failed
@@ -355,7 +279,10 @@ def mujoco_loop(Ts: float = 1e-3, psi=None):
     except OSError as e:
         return f"mujoco_loop.c is missing from the installed rprs.control ({e.strerror or e})"
     built = codegen.shared_library(
-        [mujoco_controller(Ts, psi, compiled=False)], "rprs_mujoco_loop", [("mujoco_loop.c", source)], flags
+        [mujoco_controller(Ts, layout, compiled=False, robot=robot)],
+        library_name(get(robot).name, "mujoco_loop"),
+        [("mujoco_loop.c", source)],
+        flags,
     )
     if isinstance(built, str):
         return built
@@ -375,17 +302,24 @@ def mujoco_loop(Ts: float = 1e-3, psi=None):
 
 
 class MujocoPlant:
-    """The robot as a closed chain in MuJoCo, driven through its six actuated joints.
+    """A robot as a closed chain in MuJoCo, driven through its six actuated joints.
 
-    MuJoCo steps once (RK4, Ts) between control updates, with the joint efforts
-    rho = J^-T (tau_c + tau_d) held; friction acts at the actuated joints as efforts. A
-    joint-actuated plant cannot pass the forward singularity: ``advance`` stops at the
-    first step where s(mu) has changed sign since the start, or an effort passes
-    ``rho_limit`` or is not finite, and reports how many steps it ran.
+    MuJoCo steps once (RK4, Ts) between control updates, with the actuators' efforts
+    u = J(mu_m)^-T (tau_c + tau_d) held (the disturbance acts through the actuators); friction acts
+    at the actuated joints as efforts, each joint taking its kind's terms of ``params.Friction``.
+    What it reports as rho is the law's joint command J(mu_m)^-T tau_c (``results.RHO_DOC``), as
+    every plant does. A joint-actuated plant cannot pass the forward singularity: ``advance``
+    stops at the first step where the stop rule (``stop.stops``: s(mu) has changed sign since the
+    start, or an effort passes ``rho_limit`` or is not finite) fires, and reports how many steps it
+    ran. The rule is computed inside the generated controller, so the C loop and the Python loop
+    only read its flag.
+
+    The actuated joints are found by the names of ``robot.joints``, the platform by the name
+    "platform" (its body and its free joint).
 
     Parameters
     ----------
-    geom, inertia, friction : the true plant
+    geom, inertia, friction : the true plant (any robot's design and bodies; ``params.Friction``)
     law : the controller's inputs (design vector, estimated inertias, gains, Ts in s)
     rho_limit : joint effort at which the plant stops, N m or N
     loop : how a chunk of control periods runs. "c": one call into compiled C (the loop of
@@ -402,19 +336,23 @@ class MujocoPlant:
     def __init__(self, geom, inertia, friction, law: LawInputs, rho_limit: float = RHO_LIMIT, loop: str = "auto"):
         if loop not in LOOPS:
             raise ValueError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
-        self.geom, self.friction, self.rho_limit = geom, friction, rho_limit
+        robot = robot_of(geom)
+        self.robot, self.geom, self.friction, self.rho_limit = robot, geom, friction, rho_limit
         self.model, self.data = load(geom, inertia, law.Ts)
-        self.chunk = 1000
+        self.chunk = CHUNK
         m = self.model
-        self._act = [m.jnt_dofadr[m.joint(f"{j}{k}").id] for j in ("theta", "d") for k in range(3)]
+        try:
+            self._act = [int(m.jnt_dofadr[m.joint(j.name).id]) for j in robot.joints]
+        except KeyError as e:
+            raise ModelError(f"the MuJoCo model of the {robot.title} has no actuated joint {e}") from None
         self._body = m.body("platform").id
         self._free = m.jnt_dofadr[m.joint("platform").id]
-        self._b = np.r_[[friction.b_rot] * 3, [friction.b_pris] * 3]
-        self._fc = np.r_[[friction.fc_rot] * 3, [friction.fc_pris] * 3]
+        revolute = np.array([k == "revolute" for k in robot.kinds])
+        self._b = np.where(revolute, friction.b_rot, friction.b_pris)
+        self._fc = np.where(revolute, friction.fc_rot, friction.fc_pris)
         consts = [np.ascontiguousarray(v, dtype=float) for v in (law.geo, law.p_hat, law.gains)]
-        self._s0: float | None = None
         self.max_violation = 0.0
-        c = None if loop == "python" else mujoco_loop(law.Ts, geom.psi)
+        c = None if loop == "python" else mujoco_loop(law.Ts, tuple(geom.layout), robot.name)
         if isinstance(c, str):
             if loop == "c":
                 raise RuntimeError(f"the C co-simulation loop is not available: {c}")
@@ -429,25 +367,34 @@ class MujocoPlant:
             self._fric = np.r_[self._b, self._fc, friction.v_s, rho_limit].astype(float)
             self._state = np.zeros(15)  # E, Z, s0, s0 set, max |efc_pos|: see mujoco_loop.c
             return
-        ctl = mujoco_controller(law.Ts, geom.psi)
+        ctl = mujoco_controller(law.Ts, tuple(geom.layout), robot=robot.name)
         # Bound once: each step copies into these buffers in place and triggers the compiled call.
         self._ins = [np.zeros(13), np.zeros(12), np.zeros(18), np.zeros(6), np.zeros(6), *consts, np.zeros(6)]
-        self._outs = [np.zeros(6) for _ in range(7)] + [np.zeros(1)]
+        self._ins += [np.zeros(1), np.array([float(rho_limit)])]  # s0 (0 until known), rho_limit
+        self._outs = [np.zeros(6) for _ in range(8)] + [np.zeros(1), np.zeros(1)]
         self._buf, self._trigger = ctl.buffer()
         for i, v in enumerate(self._ins):
             self._buf.set_arg(i, v.data)
         for i, v in enumerate(self._outs):
             self._buf.set_res(i, v.data)
+        self._s0_set = False
+
+    @classmethod
+    def from_options(cls, geom, inertia, friction, law: LawInputs, options: PlantOptions) -> MujocoPlant:
+        """The plant for a run of the harness (``plants.PLANT_TYPES``): rho_limit and mujoco_loop apply here."""
+        if options.external is not None:
+            raise ValueError("an external control law (law=) runs on the task-space plant only (plant='casadi')")
+        return cls(geom, inertia, friction, law, options.rho_limit, options.mujoco_loop)
 
     def start(self, mu0) -> None:
         """At rest at mu0, the law's integrals at zero (the constraint-violation maximum runs on)."""
-        set_pose(self.model, self.data, self.geom, mu0)  # at rest at mu0
+        self.robot.set_pose(self.model, self.data, self.geom, mu0)  # at rest at mu0
         if self.loop == "c":
             self._state[:14] = 0.0
         else:
-            self._ins[3][:] = 0.0
-            self._ins[4][:] = 0.0
-        self._s0 = None
+            for v in (self._ins[3], self._ins[4], self._ins[9]):  # E, Z, s0
+                v[:] = 0.0
+            self._s0_set = False
 
     def advance(self, ref: np.ndarray, noise: np.ndarray, dist: np.ndarray) -> Chunk:
         """Run m <= chunk control periods; inputs (m, 18), (m, 12), (m, 6); stops early by the rule above."""
@@ -457,8 +404,8 @@ class MujocoPlant:
 
         model, data = self.model, self.data
         meas, nz, rf, Ein, Zin = self._ins[:5]
-        ds = self._ins[-1]
-        rho, tau_c, E_next, Z_next, eta, mu, dmu, s_k = self._outs
+        ds, s0 = self._ins[8], self._ins[9]
+        u, rho, tau_c, E_next, Z_next, eta, mu, dmu, s_k, flag = self._outs
         m = len(ref)
         MU, DMU, TAU, ETA, RHO = (np.empty((m, 6)) for _ in range(5))
         S = np.empty(m)
@@ -473,13 +420,13 @@ class MujocoPlant:
             Ein[:], Zin[:] = E_next, Z_next
             if data.nefc:
                 self.max_violation = max(self.max_violation, float(np.abs(data.efc_pos[: data.nefc]).max()))
-            if self._s0 is None:
-                self._s0 = S[k]
-            if S[k] * self._s0 < 0 or not np.all(np.abs(rho) <= self.rho_limit):
+            if not self._s0_set:
+                s0[0], self._s0_set = S[k], True
+            if flag[0]:
                 stopped = k + 1  # this sample shows why; the harness's guard names it
                 break
             qd = data.qvel[act]
-            data.ctrl[:] = rho
+            data.ctrl[:] = u
             data.qfrc_applied[act] = -(self._b * qd + self._fc * np.tanh(qd / self.friction.v_s))
             mujoco.mj_step(model, data)
         return self._chunk((MU, DMU, TAU, ETA, RHO, S), m if stopped is None else stopped, stopped)
@@ -502,7 +449,6 @@ class MujocoPlant:
         if n < 0:
             raise MemoryError("the C co-simulation loop could not allocate the controller's work memory")
         self.max_violation = float(self._state[14])
-        self._s0 = float(self._state[12]) if self._state[13] else None
         return self._chunk((MU, DMU, TAU, ETA, RHO, S), n, n if stop.value else None)
 
     def _chunk(self, rows, n: int, stopped: int | None) -> Chunk:
@@ -517,8 +463,9 @@ __all__ = [
     "load",
     "set_pose",
     "task_space_terms",
-    "phi_map",
+    "compile_mjcf",
     "MujocoPlant",
+    "ModelError",
     "mujoco_controller",
     "mujoco_loop",
     "home_pose",

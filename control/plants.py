@@ -1,36 +1,69 @@
-"""The task-space plant (SPEC sections 3 and 5), with the control law fused into one compiled step.
+"""The plants behind one protocol, and the task-space plant with the control law fused into one compiled step.
 
-The whole control step (measurement, controller, integrators, observer, one RK4 plant
-step of Ts with the effort held, and the joint efforts and s of the pose) is one CasADi
-function. ``mapaccum`` runs it over chunks of steps, compiled to C, with the geometry,
-the true and estimated inertias, friction and gains as inputs: one library serves every
-design and run. A plant is a small object with one method, ``advance``, that runs a
-chunk; the harness (``harness.simulate``) does everything else.
+A plant (``Plant``) is a small object that runs a chunk of control steps: ``start(mu0)`` puts
+it at rest at mu0, ``advance(ref, noise, dist)`` runs the steps and returns a ``Chunk``. The
+harness (``harness.simulate``) does everything else, for every plant alike, and finds a plant
+by its name in ``PLANT_TYPES`` (the task-space model here, MuJoCo's closed chain in
+``mujoco_plant``, imported only when a run asks for it).
+
+The task-space plant's whole control step (measurement, controller, integrators, observer,
+one RK4 plant step of Ts with the effort held, the joint efforts and s) is one CasADi
+function. ``mapaccum`` runs it over chunks of steps, compiled to C, with the geometry, the
+true and estimated inertias, friction and gains as inputs: one library per robot serves
+every design and run of that robot.
+
+Every plant reports the same two derived quantities at every step:
+
+- rho, the law's joint command J(mu_m)^-T tau_c at the measured pose mu_m (N m for a revolute
+  joint, N for a prismatic one; ``results.RHO_DOC``): what the controller asks of the joints,
+  whatever disturbance the plant then adds;
+- s, the singularity measure s(mu) = det J(mu) / det J(mu_home) at the true pose mu.
 """
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
-from typing import cast
+from typing import Protocol, cast, runtime_checkable
 
 import numpy as np
 
-from rprs.dynamics.equations import DEFAULT_FORMULATION, N_FR, N_GEO, N_P, library, rk4_step
+from rprs.dynamics.equations import N_FR, library, rk4_step
 from rprs.dynamics.params import PSI
-from rprs.runtime import memo
+from rprs.dynamics.robot import get, robot_of
+from rprs.util.runtime import memo
 
-from .laws import TS, control_law
+from .laws import N_GAINS, TS, control_law
+from .stop import RHO_LIMIT
 
 CHUNK = 1000  # control steps per compiled call
+LOOPS = ("auto", "c", "python")  # how the MuJoCo plant runs its control periods (``mujoco_plant.MujocoPlant``)
+
+
+def library_name(robot: str, stem: str) -> str:
+    """The name of a compiled library of the control layer: the 3-RPRS's as it always was, others' with the robot.
+
+    ``library_name("rprs", "closed_loop_1000")`` is "rprs_closed_loop_1000" (the name its cached
+    libraries have); ``library_name("ups", "closed_loop_1000")`` is "rprs_ups_closed_loop_1000".
+    """
+    return f"{get(robot).library_prefix}_{stem}"
 
 
 @dataclass
 class LawInputs:
-    """What the control law is given besides the measurements: design, model estimate, gains."""
+    """What the control law is given besides the measurements: design, model estimate, gains.
 
-    geo: np.ndarray  # (5,) geometry vector, m
-    p_hat: np.ndarray  # (11,) the controller's inertias
-    gains: np.ndarray  # (30,) K_P, K_D, K, Lam, Gamma
+    Attributes
+    ----------
+    geo : (robot.n_geo,) the design's geometry vector ``geom.vector()``, m
+    p_hat : (robot.n_p,) the controller's inertias, ordered as the robot's inertia FIELDS (kg, kg m^2, m)
+    gains : (30,) K_P, K_D, K, Lam, Gamma, each a 6-vector (``laws.Gains.vector``)
+    Ts : the control period, s
+    """
+
+    geo: np.ndarray
+    p_hat: np.ndarray
+    gains: np.ndarray
     Ts: float = TS
 
 
@@ -38,9 +71,10 @@ class LawInputs:
 class Chunk:
     """What a plant returns for m steps: each array has the steps first.
 
-    mu, dmu: the state at the start of each step; tau: the law's task-space effort;
-    eta: the observer; rho: the joint efforts J^-T tau at the true pose; s: s(mu).
-    ``stopped`` is the number of steps actually run when the plant stopped early itself.
+    mu, dmu: the true state at the start of each step; tau: the law's task-space effort tau_c;
+    eta: the observer; rho: the law's joint command J(mu_m)^-T tau_c at the measured pose; s:
+    s(mu) at the true pose. ``stopped`` is the number of steps actually run when the plant
+    stopped early itself (the stop rule, ``stop.stops``); ``info`` what the plant adds to the result.
     """
 
     mu: np.ndarray
@@ -53,29 +87,104 @@ class Chunk:
     info: dict | None = None
 
 
+@dataclass(frozen=True)
+class PlantOptions:
+    """How the harness asks for a plant; each plant takes what applies to it and refuses what it cannot do.
+
+    compiled : run compiled C (False: CasADi's virtual machine, where the plant has one)
+    rho_limit : joint effort (N m or N) at which a joint-actuated plant stops (``stop.stops``)
+    external : an external control law (``reset()``, ``step(mu_m, dmu_m, ref) -> (tau_c, eta_hat)``), or None
+    mujoco_loop : how the MuJoCo plant runs its control periods, one of ``LOOPS``
+    """
+
+    compiled: bool = True
+    rho_limit: float = RHO_LIMIT
+    external: object | None = None
+    mujoco_loop: str = "auto"
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """What the harness asks of a plant.
+
+    Attributes
+    ----------
+    name : the plant's name, as in results ("casadi", "mujoco")
+    joint_actuated : whether the efforts act through the joints (then the stop rule of
+        ``stop.stops`` applies: such a plant cannot pass the forward singularity)
+    chunk : the most control steps one ``advance`` runs
+    """
+
+    name: str
+    joint_actuated: bool
+    chunk: int
+
+    def start(self, mu0) -> None:
+        """At rest at the pose mu0 (m, rad), the law's integrals at zero."""
+        ...
+
+    def advance(self, ref: np.ndarray, noise: np.ndarray, dist: np.ndarray) -> Chunk:
+        """Run m <= chunk steps: references (m, 18), measurement noise (m, 12), effort disturbance (m, 6)."""
+        ...
+
+
+class PlantType(Protocol):
+    """A plant's factory, as ``PLANT_TYPES`` holds them: ``from_options`` builds one for a run."""
+
+    def from_options(self, geom, inertia, friction, law: LawInputs, options: PlantOptions) -> Plant: ...
+
+
+# The plants by name: a class (or "module:Class", imported when a run asks for it, so that a run
+# on the task-space plant never imports MuJoCo). A new plant is one more entry.
+PLANT_TYPES: dict[str, str | type] = {
+    "casadi": "rprs.control.plants:CasadiPlant",
+    "mujoco": "rprs.control.mujoco_plant:MujocoPlant",
+}
+
+
+def plant_type(name: str) -> PlantType:
+    """The factory of the plant named ``name`` in ``PLANT_TYPES``; ValueError listing the plants there are."""
+    try:
+        entry = PLANT_TYPES[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"plant must be one of {', '.join(PLANT_TYPES)}, got {name!r}") from None
+    if isinstance(entry, str):
+        module, _, attr = entry.partition(":")
+        entry = getattr(importlib.import_module(module), attr)
+    return cast(PlantType, entry)
+
+
 class ClosedLoop:
-    """The compiled closed-loop step, over chunks of ``chunk`` steps.
+    """The compiled closed-loop step of one robot, over chunks of ``chunk`` steps.
 
     Inputs of ``run``: x (12, plant state), E (6), Z (6), then per step ref (18 = mu_r,
-    dmu_r, ddmu_r), noise (12), dist (6), and constants geo (5), p (true inertia), p_hat
-    (controller's), fr, gains (30). Outputs after every step: x, E, Z; at every step:
-    tau_c, eta_hat, rho (J^-T tau_c at the pose the step started from), s of that pose.
+    dmu_r, ddmu_r), noise (12), dist (6), and constants geo (robot.n_geo), p (true inertia,
+    robot.n_p), p_hat (controller's), fr (5), gains (30). Outputs after every step: x, E, Z; at
+    every step: tau_c, eta_hat, rho (the law's joint command J(mu_m)^-T tau_c at the measured
+    pose mu_m), s of the true pose the step started from.
     """
 
     def __init__(
-        self, Ts: float = TS, chunk: int = CHUNK, formulation: str = DEFAULT_FORMULATION, psi=PSI, compiled: bool = True
+        self,
+        Ts: float = TS,
+        chunk: int = CHUNK,
+        formulation: str | None = None,
+        layout=PSI,
+        compiled: bool = True,
+        robot: str = "rprs",
     ):
         import casadi as ca
 
         from rprs.dynamics import codegen
 
-        self.Ts, self.chunk = Ts, chunk
-        f = library(formulation, psi, compiled=False).symbolic
+        rob = get(robot)
+        self.Ts, self.chunk, self.robot = Ts, chunk, rob.name
+        f = library(formulation, layout, compiled=False, robot=rob.name).symbolic
         fd = f["forward_dynamics"]
         x, E, Z = ca.MX.sym("x", 12), ca.MX.sym("E", 6), ca.MX.sym("Z", 6)
         ref, noise, dist = ca.MX.sym("ref", 18), ca.MX.sym("noise", 12), ca.MX.sym("dist", 6)
-        geo, p, ph = ca.MX.sym("geo", N_GEO), ca.MX.sym("p", N_P), ca.MX.sym("p_hat", N_P)
-        fr, k = ca.MX.sym("fr", N_FR), ca.MX.sym("gains", 30)
+        geo, p, ph = ca.MX.sym("geo", rob.n_geo), ca.MX.sym("p", rob.n_p), ca.MX.sym("p_hat", rob.n_p)
+        fr, k = ca.MX.sym("fr", N_FR), ca.MX.sym("gains", N_GAINS)
         mu_m, dmu_m = x[:6] + noise[:6], x[6:] + noise[6:]
         tau_c, E_next, Z_next, eta = control_law(f, mu_m, dmu_m, ref, E, Z, geo, ph, k, Ts)
         tau = tau_c + dist
@@ -84,7 +193,7 @@ class ClosedLoop:
             return ca.vertcat(s[6:], fd(s[:6], s[6:], tau, geo, p, fr))
 
         x_next = rk4_step(rate, x, Ts)
-        rho = f["joint_efforts"](x[:6], tau_c, geo)
+        rho = f["joint_efforts"](mu_m, tau_c, geo)
         s = f["singularity"](x[:6], geo)
         consts = [geo, p, ph, fr, k]
         step = ca.Function(
@@ -103,59 +212,83 @@ class ClosedLoop:
             ["x_next", "E_next", "Z_next", "tau_c", "eta_hat", "rho", "s"],
         )
         self.step = step
-        self.run = codegen.compile_library([run], f"rprs_closed_loop_{chunk}")[0] if compiled else run
+        name = library_name(rob.name, f"closed_loop_{chunk}")
+        self.run = codegen.compile_library([run], name)[0] if compiled else run
 
 
 @memo
-def plant_step(Ts: float = TS, formulation: str = DEFAULT_FORMULATION, psi=PSI, compiled: bool = True):
-    """One RK4 step of the task-space plant under a held effort, for a law that runs outside (compiled).
+def plant_step(Ts: float = TS, formulation: str | None = None, layout=PSI, compiled: bool = True, robot: str = "rprs"):
+    """One RK4 step of a robot's task-space plant under a held effort, for a law that runs outside (compiled).
 
-    (x, tau_c, dist, geo, p, fr) -> (x_next, rho, s): rho = J^-T tau_c and s at the pose the
-    step starts from, exactly as the fused closed loop reports them.
+    (x, mu_m, tau_c, dist, geo, p, fr) -> (x_next, rho, s): rho = J(mu_m)^-T tau_c at the measured
+    pose mu_m and s at the true pose x[:6] the step starts from, exactly as the fused closed loop
+    reports them.
     """
     import casadi as ca
 
     from rprs.dynamics import codegen
 
-    f = library(formulation, psi, compiled=False).symbolic
-    x, tau, dist = ca.MX.sym("x", 12), ca.MX.sym("tau_c", 6), ca.MX.sym("dist", 6)
-    geo, p, fr = ca.MX.sym("geo", N_GEO), ca.MX.sym("p", N_P), ca.MX.sym("fr", N_FR)
+    rob = get(robot)
+    f = library(formulation, layout, compiled=False, robot=rob.name).symbolic
+    x, mu_m = ca.MX.sym("x", 12), ca.MX.sym("mu_m", 6)
+    tau, dist = ca.MX.sym("tau_c", 6), ca.MX.sym("dist", 6)
+    geo, p, fr = ca.MX.sym("geo", rob.n_geo), ca.MX.sym("p", rob.n_p), ca.MX.sym("fr", N_FR)
 
     def rate(s):
         return ca.vertcat(s[6:], f["forward_dynamics"](s[:6], s[6:], tau + dist, geo, p, fr))
 
     fn = ca.Function(
         "plant_step",
-        [x, tau, dist, geo, p, fr],
-        [rk4_step(rate, x, Ts), f["joint_efforts"](x[:6], tau, geo), f["singularity"](x[:6], geo)],
-        ["x", "tau_c", "dist", "geo", "p", "fr"],
+        [x, mu_m, tau, dist, geo, p, fr],
+        [rk4_step(rate, x, Ts), f["joint_efforts"](mu_m, tau, geo), f["singularity"](x[:6], geo)],
+        ["x", "mu_m", "tau_c", "dist", "geo", "p", "fr"],
         ["x_next", "rho", "s"],
     )
-    return codegen.compile_library([fn], "rprs_plant_step")[0] if compiled else fn
+    return codegen.compile_library([fn], library_name(rob.name, "plant_step"))[0] if compiled else fn
 
 
 @memo
 def closed_loop(
-    Ts: float = TS, chunk: int = CHUNK, formulation: str = DEFAULT_FORMULATION, psi=PSI, compiled: bool = True
+    Ts: float = TS,
+    chunk: int = CHUNK,
+    formulation: str | None = None,
+    layout=PSI,
+    compiled: bool = True,
+    robot: str = "rprs",
 ) -> ClosedLoop:
-    """The ClosedLoop, built (and compiled) once per process; every design shares it."""
-    return ClosedLoop(Ts, chunk, formulation, psi, compiled)
+    """The ClosedLoop of a robot, built (and compiled) once per process; every design of that robot shares it.
+
+    ``formulation`` None is the robot's default (the 3-RPRS's leg-space); ``layout`` is the design's
+    (``geom.layout``: the 3-RPRS's joint angles psi, the 6-UPS's (beta_b, beta_p)).
+    """
+    return ClosedLoop(Ts, chunk, formulation, layout, compiled, get(robot).name)
 
 
 class CasadiPlant:
-    """The task-space model of SPEC section 3 as the plant (it runs through singularity crossings)."""
+    """The task-space model of SPEC section 3 as the plant, for any robot (it runs through singularity crossings).
+
+    Parameters
+    ----------
+    geom : the design (any robot's geometry: its robot comes from it)
+    inertia, friction : the true plant's bodies (the robot's inertia dataclass) and ``params.Friction``
+    law : the controller's inputs (``LawInputs``)
+    compiled : run the compiled closed loop (False: CasADi's virtual machine)
+    external : an external control law (``reset()``, ``step(mu_m, dmu_m, ref) -> (tau_c, eta_hat)``),
+        run a step at a time in place of the fused law, or None
+    """
 
     name = "casadi"
     joint_actuated = False  # tau acts on mu directly; M(mu) stays regular at a crossing
 
     def __init__(self, geom, inertia, friction, law: LawInputs, compiled: bool = True, external=None):
+        robot = robot_of(geom).name
         self.external = external
         if external is not None:
             self.chunk = CHUNK
-            self._step = plant_step(law.Ts, DEFAULT_FORMULATION, geom.psi, compiled)
+            self._step = plant_step(law.Ts, None, geom.layout, compiled, robot)
             self._geo, self._p, self._fr = law.geo, inertia.vector(), friction.vector()
             return
-        self.loop = closed_loop(law.Ts, CHUNK, DEFAULT_FORMULATION, geom.psi, compiled)
+        self.loop = closed_loop(law.Ts, CHUNK, None, geom.layout, compiled, robot)
         self.chunk = self.loop.chunk
         consts = (law.geo, inertia.vector(), law.p_hat, friction.vector(), law.gains)
         self._consts = [np.ascontiguousarray(v, dtype=float) for v in consts]
@@ -177,6 +310,11 @@ class CasadiPlant:
         for i, v in enumerate(self._outs):
             self._buf.set_res(i, v.data)
         self._x: np.ndarray | None = None
+
+    @classmethod
+    def from_options(cls, geom, inertia, friction, law: LawInputs, options: PlantOptions) -> CasadiPlant:
+        """The plant for a run of the harness (``PLANT_TYPES``): compiled and external apply here."""
+        return cls(geom, inertia, friction, law, options.compiled, options.external)
 
     def start(self, mu0) -> None:
         """At rest at mu0, the law's integrals at zero."""
@@ -213,12 +351,28 @@ class CasadiPlant:
         assert x is not None  # start() set it
         for k in range(m):
             X[k] = x
-            tau, eta = law.step(x[:6] + noise[k, :6], x[6:] + noise[k, 6:], ref[k])
-            x_next, rho, s = step(x, tau, dist[k], self._geo, self._p, self._fr)
+            mu_m = x[:6] + noise[k, :6]
+            tau, eta = law.step(mu_m, x[6:] + noise[k, 6:], ref[k])
+            x_next, rho, s = step(x, mu_m, tau, dist[k], self._geo, self._p, self._fr)
             TAU[k], ETA[k], RHO[k], S[k] = tau, eta, np.asarray(rho).ravel(), float(s)
             x = np.asarray(x_next).ravel()
         self._x = x
         return Chunk(X[:, :6], X[:, 6:], TAU, ETA, RHO, S)
 
 
-__all__ = ["ClosedLoop", "closed_loop", "plant_step", "CasadiPlant", "Chunk", "LawInputs", "CHUNK"]
+__all__ = [
+    "CHUNK",
+    "LOOPS",
+    "PLANT_TYPES",
+    "CasadiPlant",
+    "Chunk",
+    "ClosedLoop",
+    "LawInputs",
+    "Plant",
+    "PlantOptions",
+    "PlantType",
+    "closed_loop",
+    "library_name",
+    "plant_step",
+    "plant_type",
+]

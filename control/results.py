@@ -2,7 +2,8 @@
 
 The metrics (eqs. 39-40, crossings, peak efforts, design margins) accumulate chunk by
 chunk in ``RunStats``, so a run streamed to disk has the same summary as one held in
-memory, and both come from one place.
+memory, and both come from one place. The joints are the robot's (``robot.joints``): their
+names head the effort columns, their kinds give the efforts' units.
 """
 
 from __future__ import annotations
@@ -10,14 +11,36 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from rprs.dynamics import kinematics as kin
-from rprs.dynamics.params import Geometry, ReachLimits
+from rprs.dynamics.pose import PLATFORM_LIMIT
+from rprs.dynamics.robot import Joint, Robot, get, robot_of
 
 POSE_NAMES = ("x", "y", "z", "alpha", "beta", "gamma")
-JOINT_NAMES = ("th1", "th2", "th3", "d1", "d2", "d3")
+# The one definition of the joint efforts every plant reports (Table 4's peaks, the CSV's rho columns).
+RHO_DOC = (
+    "rho: the law's joint command J(mu_m)^-T tau_c at the measured pose mu_m, per joint of q (N m for a "
+    "revolute joint, N for a prismatic one), the same on every plant; MuJoCo's actuators also carry the "
+    "disturbance, J(mu_m)^-T tau_d, which rho leaves out"
+)
+
+
+def column_name(joint: Joint) -> str:
+    """A joint's name in the CSV's effort columns: its own, with "theta" shortened to "th" ("th1", "d1", "L1").
+
+    The 3-RPRS's columns have been rho_th1 .. rho_d3 since the first version.
+    """
+    return joint.name.replace("theta", "th")
+
+
+def joint_columns(robot: Robot | str | None = None) -> tuple[str, ...]:
+    """The effort columns' joint names of a robot (default the 3-RPRS: th1, th2, th3, d1, d2, d3)."""
+    return tuple(column_name(j) for j in get(robot if robot is not None else "rprs").joints)
+
+
+JOINT_NAMES = joint_columns("rprs")  # the 3-RPRS's, as they were
 
 
 @dataclass
@@ -45,9 +68,7 @@ class GuardStop:
         }
         if not self.leg:
             out["leg_null_reason"] = (
-                kin.PLATFORM_LIMIT
-                if "singularity" in self.limit
-                else "the stop concerns the whole machine, not one leg"
+                PLATFORM_LIMIT if "singularity" in self.limit else "the stop concerns the whole machine, not one leg"
             )
         if out["value"] is None:
             out["value_null_reason"] = "the limit has no finite value here"
@@ -56,10 +77,15 @@ class GuardStop:
 
 @dataclass
 class RunStats:
-    """Metrics of a run, accumulated chunk by chunk (SPEC section 5, eqs. 39-40)."""
+    """Metrics of a run, accumulated chunk by chunk (SPEC section 5, eqs. 39-40).
 
-    geometry: Geometry
-    limits: ReachLimits = ReachLimits()
+    ``geometry`` is the design (any robot's); ``limits`` its robot's reach limits (default the
+    robot's own defaults), against which the design margins are reported. ``peak_rho`` is the
+    largest |rho| per joint (``RHO_DOC``).
+    """
+
+    geometry: Any
+    limits: Any = None
     n: int = 0
     sq_position: float = 0.0
     sq_orientation: float = 0.0
@@ -69,6 +95,11 @@ class RunStats:
     worst: dict = field(default_factory=dict)
     _last_s: float | None = None
     _last_t: float | None = None
+
+    def __post_init__(self):
+        self.robot = robot_of(self.geometry)
+        if self.limits is None:
+            self.limits = self.robot.limits()
 
     def update(self, t, mu_r, mu, rho, s) -> None:
         """Add the samples of one chunk (arrays with the samples first)."""
@@ -90,9 +121,9 @@ class RunStats:
         better = peak > self.peak_rho
         self.peak_rho = np.where(better, peak, self.peak_rho)
         self.peak_rho_time = np.where(better, t[j], self.peak_rho_time)
-        m = kin.margins(mu, self.geometry, self.limits, singularity=False)
+        m = self.robot.margins(mu, self.geometry, self.limits, singularity=False)
         m["singularity"] = np.where(np.isfinite(s), s, -np.inf) - self.limits.s_min
-        for name, v in kin.worst_margin(m).items():
+        for name, v in self.robot.worst_margin(m).items():
             self.worst[name] = min(self.worst.get(name, np.inf), float(np.min(v)))
 
     @property
@@ -110,8 +141,10 @@ class RunStats:
 class SimulationResult:
     """One closed-loop run: time series (unless streamed to a file), metrics, and what they mean.
 
-    Arrays have the samples first: t (n,), mu_r, mu, dmu, tau (task-space effort), eta
-    (observer), rho (joint efforts, N m x 3 then N x 3) each (n, 6), and s (n,).
+    Arrays have the samples first: t (n,), mu_r, mu, dmu (the true state), tau (the law's
+    task-space effort tau_c, N and N m), eta (observer), rho (the law's joint command
+    J(mu_m)^-T tau_c at the measured pose, per joint of ``joints``: N m for a revolute joint, N for
+    a prismatic one; see ``RHO_DOC``) each (n, 6), and s (n,, at the true pose).
     """
 
     stats: RunStats
@@ -132,8 +165,22 @@ class SimulationResult:
     csv: str | None = None  # where the time series went (the incomplete name for a run that stopped)
 
     @property
-    def geometry(self) -> Geometry:
+    def geometry(self):
         return self.stats.geometry
+
+    @property
+    def robot(self) -> Robot:
+        return self.stats.robot
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        """The robot's joint names, in the order of rho's columns."""
+        return tuple(j.name for j in self.robot.joints)
+
+    @property
+    def effort_units(self) -> tuple[str, ...]:
+        """rho's unit per joint: "N m" for a revolute joint, "N" for a prismatic one."""
+        return tuple(j.effort_unit for j in self.robot.joints)
 
     @property
     def completed(self) -> bool:
@@ -177,7 +224,7 @@ class SimulationResult:
 
     @property
     def peak_rho(self) -> np.ndarray:
-        """Largest |rho| per joint over the run: N m for the rotary joints, N for the prismatic."""
+        """Largest |rho| per joint over the run (``RHO_DOC``): N m for a revolute joint, N for a prismatic one."""
         return self.stats.peak_rho.copy()
 
     def design_margins(self) -> dict[str, float]:
@@ -194,6 +241,8 @@ class SimulationResult:
             "stop": None if self.stop is None else self.stop.as_dict(),
             "singular_crossings": self.singular_crossings,
             "peak_rho": self.peak_rho.tolist(),
+            "joints": list(self.joints),
+            "peak_rho_units": list(self.effort_units),
             "design_margins": self.design_margins(),
             "controller": self.controller,
             "path": self.path,
@@ -227,25 +276,29 @@ class SimulationResult:
         import pandas as pd
 
         self._series()
-        return pd.DataFrame(table_columns(self.t, self.mu_r, self.mu, self.tau, self.eta, self.rho, self.s))
+        return pd.DataFrame(table_columns(self.t, self.mu_r, self.mu, self.tau, self.eta, self.rho, self.s, self.robot))
 
     def to_csv(self, path) -> Path:
         """Write the time series atomically (temporary file, then rename); returns where they went.
 
         A run that did not complete is no result: its rows go beside ``path``, under
-        ``rprs.files.incomplete_name(path)``, and an earlier file at ``path`` stays as it was.
+        ``rprs.util.files.incomplete_name(path)``, and an earlier file at ``path`` stays as it was.
         """
         from rprs.dynamics.paths import write_table
-        from rprs.files import incomplete_name
+        from rprs.util.files import incomplete_name
 
         self._series()
-        cols = table_columns(self.t, self.mu_r, self.mu, self.tau, self.eta, self.rho, self.s)
+        cols = table_columns(self.t, self.mu_r, self.mu, self.tau, self.eta, self.rho, self.s, self.robot)
         target = Path(path) if self.completed else incomplete_name(path)
         return write_table(target, list(cols), np.column_stack(list(cols.values())))
 
 
-def table_columns(t, mu_r, mu, tau, eta, rho, s) -> dict:
-    """The CSV columns of a run, in order: t, then per pose coordinate its reference and value, ..."""
+def table_columns(t, mu_r, mu, tau, eta, rho, s, robot: Robot | str | None = None) -> dict:
+    """The CSV columns of a run, in order: t, then per pose coordinate its reference and value, ...
+
+    ... then tau_<x> and eta_<x> per pose coordinate, rho_<joint> per joint of the robot (default
+    the 3-RPRS; ``joint_columns``: the law's joint command at the measured pose, ``RHO_DOC``), and s.
+    """
     cols = {"t": t}
     for j, n in enumerate(POSE_NAMES):
         cols[f"{n}_ref"] = mu_r[:, j]
@@ -253,10 +306,20 @@ def table_columns(t, mu_r, mu, tau, eta, rho, s) -> dict:
     for j, n in enumerate(POSE_NAMES):
         cols[f"tau_{n}"] = tau[:, j]
         cols[f"eta_{n}"] = eta[:, j]
-    for j, n in enumerate(JOINT_NAMES):
+    for j, n in enumerate(joint_columns(robot)):
         cols[f"rho_{n}"] = rho[:, j]
     cols["s"] = s
     return cols
 
 
-__all__ = ["GuardStop", "RunStats", "SimulationResult", "table_columns"]
+__all__ = [
+    "GuardStop",
+    "RunStats",
+    "SimulationResult",
+    "table_columns",
+    "joint_columns",
+    "column_name",
+    "RHO_DOC",
+    "POSE_NAMES",
+    "JOINT_NAMES",
+]

@@ -1,4 +1,9 @@
-"""Workspaces, tasks and the sizing of r, l and d_max (the paper's Sect. 4.1, and beyond).
+"""Workspaces, tasks and the sizing of any robot's design (the paper's Sect. 4.1, and beyond).
+
+Certification (``workspace``, ``task``), the problem (``problem``), the optimisers
+(``ga``: GA, DE and NSGA-II behind one ``minimize``), the sizing for a task (``search``,
+``orientation``; all of them in ``sizing``), Pareto fronts (``pareto``) and the efforts as
+objectives (``objectives``), written once for every robot of ``rprs.dynamics.robots``.
 
 >>> from rprs.design import optimize, check_box, PathTask
 """

@@ -1,8 +1,11 @@
 """Dynamics in the design loop: actuator efforts along a task as objectives and constraints.
 
-SPEC section 7: the peak rotary effort (``torque``, N m) and the peak prismatic effort
-(``force``, N) of the nominal plant along the task at the control period; ``size`` is
-r + l + d_max (m); ``margin`` the smallest s along the task (maximised).
+SPEC section 7: the peak effort of the revolute joints (``torque``, N m) and of the
+prismatic joints (``force``, N) of the nominal plant along the task at the control period;
+``size`` is the sum of the robot's design variables (m: r + l + d_max for the 3-RPRS,
+R_b + R_p + L_min + stroke for the 6-UPS); ``margin`` the smallest s along the task
+(maximised). A robot without revolute joints (the 6-UPS) has no torque: asking for one is a
+ValueError.
 
 A generation cannot afford the efforts of every design at every 1 ms sample (120 001 on
 the polygon), so they are taken on an active set of samples: every 0.5 s to start, and
@@ -15,19 +18,22 @@ answers report come from ``exact``: every sample of the task.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rprs.dynamics.effort import Efforts, TaskSamples, efforts
-from rprs.dynamics.params import TABLE2, Friction, GeometryBatch, Inertia, ReachLimits
-from rprs.runtime import memo
+from rprs.dynamics.effort import Efforts, TaskSamples, effort_library, efforts
+from rprs.dynamics.params import Friction
+from rprs.dynamics.robot import get
+from rprs.util.runtime import memo
 
 if TYPE_CHECKING:
     from .task import Task
 
 OBJECTIVES = ("size", "torque", "force", "margin")
 UNITS = {"size": "m", "torque": "N m", "force": "N", "margin": ""}
+# The joints each effort objective (and bound) is the peak of.
+KIND = {"torque": "revolute", "force": "prismatic"}
 BIG = 1e12  # stands for an effort that does not exist (a singular J) in a search
 # How far below a peak the active set's view of it may be, relative, for NSGA-II to stop refining.
 # Where a design's peak is smooth in time (the circle), every new design's peak falls a hair between
@@ -80,21 +86,41 @@ class EffortTerms:
     task : a PathTask or a union of them (its trajectory at Ts)
     objectives : the objectives after ``size`` (any of torque, force, margin), in order
     max_torque, max_force : bounds on the peak efforts, N m and N (None: no bound)
+    inertia : the nominal plant's inertia (the robot's default: Table 2 for the 3-RPRS)
+    limits : the robot's reach limits (its defaults)
+    robot : the robot's name; a torque (a force) it has no revolute (prismatic) joint for is a ValueError
     """
 
     task: Task
     objectives: tuple = ()
     max_torque: float | None = None
     max_force: float | None = None
-    inertia: Inertia = TABLE2
+    inertia: Any = None
     payload: float = 0.0
     friction: Friction | None = None
-    limits: ReachLimits = ReachLimits()
+    limits: Any = None
     Ts: float = 1e-3
     seed_period: float = 0.5
+    robot: str = "rprs"
     active: np.ndarray = field(init=False)
 
     def __post_init__(self):
+        rob = get(self.robot)
+        self.robot = rob.name
+        if self.inertia is None:
+            self.inertia = rob.inertia()
+        if self.limits is None:
+            self.limits = rob.limits()
+        asked = {n for n in self.objectives if n in KIND}
+        asked |= {n for n, bound in (("torque", self.max_torque), ("force", self.max_force)) if bound is not None}
+        for name in sorted(asked):
+            if KIND[name] not in rob.kinds:
+                raise ValueError(
+                    f"the {rob.title} has no {KIND[name]} joint, so no {name} objective or bound: its joints are "
+                    f"{', '.join(j.name for j in rob.joints)} (ask for "
+                    + " or ".join(n for n, k in KIND.items() if k in rob.kinds)
+                    + ")"
+                )
         self.active = np.zeros(0, dtype=int)
         if self.needs_efforts:  # only efforts need the trajectory; the margin objective works on any task
             n = len(self.samples)
@@ -121,16 +147,21 @@ class EffortTerms:
     def prepare(self) -> None:
         """Load the compiled effort model in this process (before a population fans out to workers)."""
         if self.needs_efforts:
-            from rprs.dynamics.equations import library
+            effort_library(self.robot, compiled=True)
 
-            library(compiled=True)
-
-    def _peaks(self, X, idx) -> tuple[np.ndarray, np.ndarray, Efforts]:
+    def _peaks(self, X, idx) -> tuple[np.ndarray | None, np.ndarray | None, Efforts]:
+        """(peak torque, peak force, Efforts) of designs X (rows of the robot's variables) over samples idx;
+        a peak the robot has no joint for is None, one that does not exist (a singular J) is BIG."""
         s = self.samples
         sub = TaskSamples(s.t[idx], s.mu[idx], s.dmu[idx], s.ddmu[idx])
-        eff = efforts(sub, GeometryBatch.from_x(X), self.inertia, self.payload, self.friction)
-        torque, force = eff.peak_torque, eff.peak_force
-        return np.where(np.isfinite(torque), torque, BIG), np.where(np.isfinite(force), force, BIG), eff
+        eff = efforts(sub, get(self.robot).batch_of_x(X), self.inertia, self.payload, self.friction)
+
+        def finite(peak):
+            return np.where(np.isfinite(peak), peak, BIG)
+
+        torque = finite(eff.peak_torque) if eff.has("revolute") else None
+        force = finite(eff.peak_force) if eff.has("prismatic") else None
+        return torque, force, eff
 
     def __call__(self, X, margins) -> tuple[np.ndarray, np.ndarray]:
         """Objectives (pop, len(objectives)) to minimise and constraints (pop, m), met where <= 0."""
@@ -174,13 +205,17 @@ class EffortTerms:
         }
         if x is not None and self.needs_efforts:
             torque, force, _ = self.exact(x)
-            out["peak_torque_Nm"], out["peak_force_N"] = float(torque[0]), float(force[0])
-            pairs = (("max_torque", torque[0], self.max_torque), ("max_force", force[0], self.max_force))
-            out["active"] = [n for n, peak, bound in pairs if bound is not None and peak >= bound * (1 - PEAK_RTOL)]
+            if torque is not None:
+                out["peak_torque_Nm"] = float(torque[0])
+            if force is not None:
+                out["peak_force_N"] = float(force[0])
+            pairs = (("max_torque", torque, self.max_torque), ("max_force", force, self.max_force))
+            out["active"] = [n for n, peak, bound in pairs if bound is not None and peak[0] >= bound * (1 - PEAK_RTOL)]
         return out
 
     def exact(self, X):
-        """Exact efforts of designs X over every sample: (peak torque, peak force, Efforts)."""
+        """Exact efforts of designs X over every sample: (peak torque, peak force, Efforts); a peak the robot
+        has no joint for is None."""
         return self._peaks(np.atleast_2d(X), np.arange(len(self.samples)))
 
     def refine(self, X, coarse: int = 10, window: int = 10, rtol: float = 1e-12) -> bool:
@@ -205,7 +240,8 @@ class EffortTerms:
         t_act, f_act, _ = self._peaks(X, self.active)
         k = np.searchsorted(self.samples.t, fine.peak_time.ravel())
         self.active = np.unique(np.r_[self.active, np.clip(np.r_[k - 1, k, k + 1], 0, n - 1)])
-        return bool(np.any(t_fine > t_act * (1 + rtol)) or np.any(f_fine > f_act * (1 + rtol)))
+        pairs = ((t_fine, t_act), (f_fine, f_act))
+        return bool(any(np.any(seen > act * (1 + rtol)) for seen, act in pairs if act is not None))
 
 
 __all__ = ["OBJECTIVES", "UNITS", "PEAK_RTOL", "EffortTerms", "parse_objectives", "task_samples"]

@@ -1,9 +1,10 @@
-"""Pareto-optimal designs: DEAP's NSGA-II over size, peak efforts and the singularity margin.
+"""Pareto-optimal designs of any robot: DEAP's NSGA-II over size, peak efforts and the singularity margin.
 
 The same problem as the single-objective sizing (``SizingProblem`` with ``EffortTerms``),
-the same feasibility-first handling and seeding: a design that breaks a limit is given
-objectives worse than any feasible design's, ranked by its violation (Deb's constrained
-domination), so DEAP's ``selNSGA2`` and ``selTournamentDCD`` work unchanged. Every point
+run by ``ga.minimize`` with ``ga.NSGA2``, the same feasibility-first handling and seeding:
+a design that breaks a limit is given objectives worse than any feasible design's, ranked
+by its violation (Deb's constrained domination), so DEAP's ``selNSGA2`` and
+``selTournamentDCD`` work unchanged. Every point
 of the front is certified over the whole task, with its efforts taken on every sample;
 a broken pose or an unseen effort peak joins the active sets and the search goes on.
 Each point is then polished onto the front (size minimised with no other objective
@@ -13,39 +14,28 @@ worse: an epsilon-constraint SLSQP step, the single-objective GA's hybrid step).
 from __future__ import annotations
 
 import math
-import random
 import re
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from rprs.dynamics.params import TABLE2, Geometry, ReachLimits
+from rprs.dynamics.robot import get
 
+from .ga import NSGA2, PENALTY, Draws, MaxGenerations, check_seed, minimize, nondominated
 from .objectives import OBJECTIVES, PEAK_RTOL, UNITS, EffortTerms
-from .sizing import (
-    EQ32,
-    Individual,
-    SizingProblem,
-    _as_task,
-    _check_bounds,
-    _crossing_poses,
-    check_seed,
-    deap_tools,
-    evaluate_population,
-    polish,
-)
+from .problem import Reordered, SizingProblem, evaluate_population, polish
+from .search import as_task, certified, check_bounds, crossing_poses, default_bounds, design_of, sizes_task_variables
 from .task import Task
 from .workspace import Report
 
 # The distribution indices of SBX and polynomial mutation: Deb's NSGA-II values (pymoo's defaults too).
 # Wider than the single-objective GA's (30, 60), which converges on one point; a front must spread.
-ETA_CX, ETA_MUT = 15.0, 20.0
+ETA_CX, ETA_MUT = NSGA2.eta_cx, NSGA2.eta_mut
 # SLSQP's tolerance when a front point is polished: 1e-10 m of size, far below what a front can show.
 POLISH_FTOL = 1e-10
-
-PENALTY = 1e9  # the objectives of an infeasible design: above any feasible one, ranked by violation
 
 
 def hypervolume(points: np.ndarray, reference: np.ndarray) -> float:
@@ -57,35 +47,24 @@ def hypervolume(points: np.ndarray, reference: np.ndarray) -> float:
     return float(moocore.hypervolume(pts, ref=np.asarray(reference, dtype=float))) if len(pts) else 0.0
 
 
-def nondominated(F: np.ndarray) -> np.ndarray:
-    """Indices of the rows of F (minimised) that no other row dominates (duplicates kept once)."""
-    keep: list[int] = []
-    for i, f in enumerate(F):
-        dominated = np.any(np.all(F <= f, axis=1) & np.any(F < f, axis=1))
-        duplicate = any(np.array_equal(F[j], f) for j in keep)
-        if not dominated and not duplicate:
-            keep.append(i)
-    return np.array(keep, dtype=int)
-
-
 @dataclass
 class FrontPoint:
-    """One design of the front, with its exact objectives (SI; margin as the smallest s itself)."""
+    """One design of the front (x: its row of the robot's variables, m), with its exact objectives
+    (SI; margin as the smallest s itself)."""
 
     x: np.ndarray
     objectives: dict
     certified: bool
     report: Report | None = None
+    robot: str = "rprs"
 
     @property
-    def geometry(self) -> Geometry:
-        return _geometry(self.x)
+    def geometry(self):
+        return design_of(get(self.robot), self.x)
 
     def as_dict(self) -> dict:
         return {
-            "r": float(self.x[0]),
-            "l": float(self.x[1]),
-            "d_max": float(self.x[2]),
+            **{v.name: float(x) for v, x in zip(get(self.robot).variables, self.x)},
             "objectives": {k: float(v) for k, v in self.objectives.items()},
             "certified": self.certified,
         }
@@ -106,9 +85,17 @@ class ParetoResult:
     message: str
     seed: int
     task: Task | None = None
-    limits: ReachLimits = ReachLimits()
-    bounds: np.ndarray = field(default_factory=lambda: EQ32.copy())
+    limits: Any = None
+    bounds: np.ndarray | None = None
     efforts: EffortTerms | None = None
+    robot: str = "rprs"
+
+    def __post_init__(self):
+        rob = get(self.robot)
+        if self.limits is None:
+            self.limits = rob.limits()
+        if self.bounds is None:
+            self.bounds = default_bounds(rob)
 
     @property
     def feasible(self) -> bool:
@@ -141,7 +128,7 @@ class ParetoResult:
         """front.csv, a design file a point (design_00.json, ...) and front.png: the folder written whole.
 
         The files are written into a folder beside ``folder`` that takes its place only when complete
-        (``rprs.files.staged_dir``): an earlier front there is replaced whole, with none of its files
+        (``rprs.util.files.staged_dir``): an earlier front there is replaced whole, with none of its files
         left over, and stays as it was if the write fails. A folder that holds anything else is refused
         (ValueError, see ``check_front_folder``).
         """
@@ -149,15 +136,14 @@ class ParetoResult:
         import pandas as pd
 
         from rprs.dynamics.designfile import DesignFile, provenance
-        from rprs.files import staged_dir
+        from rprs.util.files import staged_dir
 
         target = check_front_folder(folder)
+        rob = get(self.robot)
         rows = [
             {
                 "point": i,
-                "r_m": p.x[0],
-                "l_m": p.x[1],
-                "d_max_m": p.x[2],
+                **{f"{v.name}_m": x for v, x in zip(rob.variables, p.x)},
                 **{f"{k}_{UNITS[k].replace(' ', '') or 's'}": v for k, v in p.objectives.items()},
                 "certified": p.certified,
                 "design_file": f"design_{i:02d}.json",
@@ -176,7 +162,7 @@ class ParetoResult:
                     DesignFile(
                         p.geometry,
                         self.limits,
-                        TABLE2 if self.efforts is None else self.efforts.inertia,
+                        rob.inertia() if self.efforts is None else self.efforts.inertia,
                         certified_for,
                         None if p.report is None else p.report.as_dict(),
                         provenance("nsga2", self.seed, self.evaluations) | {"objectives": p.objectives},
@@ -207,11 +193,6 @@ def check_front_folder(folder) -> Path:
             "give a new or empty folder, or one that holds a front"
         )
     return folder
-
-
-def _geometry(x) -> Geometry:
-    """The design of a row [r, l, d_max] (m)."""
-    return Geometry(float(x[0]), float(x[1]), float(x[2]))
 
 
 def _signed(v, names):
@@ -256,8 +237,8 @@ def pareto(
     max_torque: float | None = None,
     max_force: float | None = None,
     bounds=None,
-    limits: ReachLimits = ReachLimits(),
-    inertia=TABLE2,
+    limits=None,
+    inertia=None,
     payload: float = 0.0,
     friction=None,
     executor=None,
@@ -265,99 +246,83 @@ def pareto(
     progress=None,
     rounds: int = 6,
     more: int = 30,
+    robot: str = "rprs",
+    task_sized: bool | None = None,
 ) -> ParetoResult:
     """NSGA-II over two or three objectives of OBJECTIVES, with every front point certified.
 
     Parameters
     ----------
     task : a PathTask (or a union of paths): efforts need a trajectory
-    objectives : two or three of "size", "torque", "force", "margin"
+    objectives : two or three of "size", "torque", "force", "margin" (a torque needs revolute joints:
+        the 6-UPS has none)
     pop : population, rounded up to a multiple of 4 (DEAP's selTournamentDCD)
     generations : generations of the first search; ``more`` after each round that grew an active set
     max_torque, max_force : bounds on the peak efforts (N m, N)
+    bounds : (n, 2) bounds on the robot's variables, m (the robot's by default)
+    limits, inertia : the robot's reach limits and nominal inertia (its defaults when None)
+    robot : the robot's name; a path does not name it
+    task_sized : set the robot's task variables from the task (``optimize``'s default when None)
     """
-    from deap import base
-    from deap import tools as deap
-
     seed = check_seed(seed)
     names = tuple(objectives)
     if not 2 <= len(names) <= 3 or len(set(names)) != len(names) or any(n not in OBJECTIVES for n in names):
         raise ValueError(f"give two or three distinct objectives from {', '.join(OBJECTIVES)}, got {names}")
-    task = _as_task(task)
-    b = _check_bounds(EQ32.copy() if bounds is None else np.array(bounds, dtype=float))
+    rob = get(robot)
+    task = as_task(task)
+    b = check_bounds(default_bounds(rob) if bounds is None else np.array(bounds, dtype=float), rob)
     extra_names = tuple(n for n in names if n != "size")
-    terms = EffortTerms(task, extra_names, max_torque, max_force, inertia, payload, friction, limits)
-    problem = SizingProblem(task.seed_poses(), limits, b, extra=terms)
+    terms = EffortTerms(task, extra_names, max_torque, max_force, inertia, payload, friction, limits, robot=rob.name)
+    limits = terms.limits
+    sized = sizes_task_variables(rob, task, task_sized)
+    problem = SizingProblem(task.seed_poses(), limits, b, extra=terms, robot=rob.name, task_sized=sized)
     # Where each objective sits in the problem's F: size always first, then the effort terms in order.
-    cols = [0 if n == "size" else 1 + extra_names.index(n) for n in names]
-    pop = 4 * math.ceil(pop / 4)
+    view = Reordered(problem, tuple(0 if n == "size" else 1 + extra_names.index(n) for n in names))
+    algorithm = NSGA2(pop, ETA_CX, ETA_MUT)
     t0 = time.perf_counter()
-    rnd, rng = random.Random(seed), np.random.default_rng(seed)
-    ops = deap_tools(rnd)
-    Fit = type(f"ParetoFitness{len(names)}", (base.Fitness,), {"weights": (-1.0,) * len(names)})
-    lo, hi = b[:, 0], b[:, 1]
+    draws = Draws(seed)
+    from deap import tools as deap
+
     book = deap.Logbook()
-
-    def evaluate(X):
-        F, G = evaluate_population(problem, X, executor, chunks)
-        return F[:, cols], G
-
-    def individuals(X, F, G):
-        V = problem.violation(G)
-        out = []
-        for x, f, v in zip(X, F, V):
-            ind = Individual(float(t) for t in x)
-            ind.fitness = Fit()
-            with np.errstate(over="ignore"):  # a violation near the largest double (a bound of 1e-300): inf
-                ind.fitness.values = tuple(float(t) for t in (f if v == 0 else PENALTY * (1 + v) * np.ones(len(f))))
-            out.append(ind)
-        return out
-
-    X = lo + (hi - lo) * rng.random((pop, 3))
-    population = individuals(X, *evaluate(X))
-    population = ops.emo.selNSGA2(population, pop)  # assigns the crowding distances the tournament reads
-    gen, budget = 0, generations
+    state, gen, budget = None, 0, generations
     front, report_of = [], {}
     for round_ in range(rounds):
-        while gen < budget:
-            gen += 1
-            parents = ops.emo.selTournamentDCD(population, pop)
-            children = [Individual(p) for p in parents]
-            for a, c in zip(children[::2], children[1::2]):
-                if rnd.random() <= 0.9:
-                    ops.crossover.cxSimulatedBinaryBounded(a, c, eta=ETA_CX, low=list(lo), up=list(hi))
-            for m in children:
-                ops.mutation.mutPolynomialBounded(m, eta=ETA_MUT, low=list(lo), up=list(hi), indpb=1.0 / 3)
-            Xc = np.clip(np.array(children, dtype=float), lo, hi)
-            population = ops.emo.selNSGA2(population + individuals(Xc, *evaluate(Xc)), pop)
-            feasible = [p for p in population if p.fitness.values[0] < PENALTY]
-            record = {"generation": gen, "feasible": len(feasible), "evaluations": problem.evaluations, "round": round_}
-            book.record(**record)
-            if progress:
-                progress(record)
+        res = minimize(
+            view,
+            algorithm,
+            MaxGenerations(budget),
+            seed=draws,
+            state=state,
+            executor=executor,
+            chunks=chunks,
+            progress=progress,
+            book=book,
+            note={"round": round_},
+        )
+        gen = res.generations
         # Certify the front: every pose, every effort sample.
-        Xp = np.array(population, dtype=float)
-        Fp, Gp = evaluate(Xp)
+        Xp, Fp, Gp = res.X, res.F, res.G
         ok = problem.violation(Gp) == 0
         if not ok.any():
             break
         idx = np.flatnonzero(ok)[nondominated(Fp[ok])]
-        grew = terms.refine(Xp[idx], rtol=PEAK_RTOL)  # its figures are taken exactly below
+        rows = problem.designs(Xp)
+        for i in idx:  # each design with its certificate (its task variables from the whole task, where sized)
+            rows[i], report_of[i] = certified(problem, task, rows[i])
+        grew = terms.refine(rows[idx], rtol=PEAK_RTOL)  # its figures are taken exactly below
         broken_any = False
         for i in idx:
-            geom = _geometry(Xp[i])
-            rep = task.certify(geom, limits)
-            report_of[i] = rep
+            rep = report_of[i]
             if not rep.feasible:
                 broken_any = True
-                broken = [rep.worst[n].pose for n in rep.broken] + _crossing_poses(task, rep)
+                broken = [rep.worst[n].pose for n in rep.broken] + crossing_poses(task, rep)
                 if broken:
                     problem.add_poses(np.array(broken))
         if not (grew or broken_any):
-            front = [(Xp[i], report_of[i]) for i in idx]
+            front = [(rows[i], report_of[i]) for i in idx]
             break
-        Fp, Gp = evaluate(Xp)  # the problem changed: re-rank the population on it
-        population = ops.emo.selNSGA2(individuals(Xp, Fp, Gp), pop)
+        Fp, Gp = evaluate_population(view, Xp, executor, chunks)  # the problem changed: re-rank the population
+        state = algorithm.ranked(view, Xp, Fp, Gp, draws, gen)
         budget = gen + more
     known: dict = {}
     points = _exact_front(front, terms, names, limits, known)
@@ -384,6 +349,7 @@ def pareto(
         limits,
         b,
         terms,
+        rob.name,
     )
 
 
@@ -403,7 +369,8 @@ def _reference(F: np.ndarray) -> np.ndarray:
 def _exact_front(front, terms: EffortTerms, names, limits, known=None) -> list:
     """FrontPoints with exact objectives (efforts on every sample, the certified least s), nondominated.
 
-    ``known`` maps a design's bytes to its exact (torque, force), so a point is evaluated once.
+    ``known`` maps a design's bytes to its exact peaks ({"torque": N m, "force": N}, those the robot has
+    joints for), so a point is evaluated once.
     """
     if not front:
         return []
@@ -411,19 +378,20 @@ def _exact_front(front, terms: EffortTerms, names, limits, known=None) -> list:
     todo = [x for x, _ in front if x.tobytes() not in known]
     if todo and terms.needs_efforts:
         torque, force, _ = terms.exact(np.array(todo))
-        known.update({x.tobytes(): (float(t), float(f)) for x, t, f in zip(todo, torque, force)})
+        for i, x in enumerate(todo):
+            known[x.tobytes()] = {n: float(v[i]) for n, v in (("torque", torque), ("force", force)) if v is not None}
     points = []
     for x, rep in front:
         obj = {"size": float(np.sum(x))}
         if terms.needs_efforts:
-            obj["torque"], obj["force"] = known[x.tobytes()]
+            obj |= known[x.tobytes()]
             over = (terms.max_torque is not None and obj["torque"] > terms.max_torque) or (
                 terms.max_force is not None and obj["force"] > terms.max_force
             )
             if over:  # the exact peak breaks a bound the active samples did not see
                 continue
         obj["margin"] = float(rep.worst["singularity"].margin + limits.s_min)
-        points.append(FrontPoint(x, {n: obj[n] for n in names}, bool(rep.feasible), rep))
+        points.append(FrontPoint(x, {n: obj[n] for n in names}, bool(rep.feasible), rep, terms.robot))
     F = np.array([_minimised_row(p.objectives, names) for p in points]) if points else np.zeros((0, len(names)))
     keep = nondominated(F)
     return sorted((points[i] for i in keep), key=lambda p: p.objectives[names[0]])
@@ -435,17 +403,22 @@ def _polished(points, problem, terms, names, limits, task, known) -> list:
     only when its polished design is certified, and the front is re-evaluated exactly."""
     if not points or "size" not in names:
         return points
+
+    def polished(x, **kw):
+        """The full row of the design polished from the full row x (polish works on the searched variables)."""
+        return problem.designs(polish(problem, x[problem.searched], **kw)[None])[0]
+
     candidates = []
     for p in points:
-        x = polish(problem, p.x, caps=_caps_for(terms, p), ftol=POLISH_FTOL)
-        rep = task.certify(_geometry(x), limits) if np.sum(x) < np.sum(p.x) - 1e-12 else None
+        x = polished(p.x, caps=_caps_for(terms, p), ftol=POLISH_FTOL)
+        x, rep = certified(problem, task, x) if np.sum(x) < np.sum(p.x) - 1e-12 else (x, None)
         # The polished design replaces the point: no objective of it is worse (to rounding), size is better.
         candidates.append((x, rep) if rep is not None and rep.feasible else (p.x, p.report))
     # And the end of the front: the smallest design on size alone, whatever its other objectives.
     smallest = min(points, key=lambda p: p.objectives["size"])
-    x = polish(problem, smallest.x)
+    x = polished(smallest.x)
     if np.sum(x) < np.sum(smallest.x) - 1e-12:
-        rep = task.certify(_geometry(x), limits)
+        x, rep = certified(problem, task, x)
         if rep.feasible:
             candidates.append((x, rep))
     return _exact_front(candidates, terms, names, limits, known)
@@ -456,4 +429,4 @@ def _caps_for(terms: EffortTerms, point: FrontPoint) -> np.ndarray:
     return np.array([-point.objectives[n] if n == "margin" else point.objectives[n] for n in terms.objectives])
 
 
-__all__ = ["pareto", "ParetoResult", "FrontPoint", "hypervolume", "nondominated", "front_figure"]
+__all__ = ["pareto", "ParetoResult", "FrontPoint", "hypervolume", "nondominated", "front_figure", "PENALTY"]

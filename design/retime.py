@@ -9,6 +9,11 @@ rates are mu_dot = mu' sd and mu_ddot = mu' sdd + mu'' sd^2, so the joint effort
 and the joint rates are q_dot = J mu' sd. ``toppra`` (Pham and Pham, 2018) finds the fastest sd(s) with
 |rho_i| <= the effort bound and |q_dot_i| <= the speed bound at every grid point, at rest at both ends.
 
+Any robot (``rprs.dynamics.robot``): the robot of the design (``robot_of``) gives J, the reach limits
+and the kind of each joint (``robot.kinds``); a revolute joint takes the torque and rotary-speed bounds
+of ``ActuatorLimits``, a prismatic one the force and prismatic-speed bounds (the 3-RPRS has both kinds,
+the 6-UPS prismatic joints only, so no torque bound).
+
 The coefficients come from the compiled inverse dynamics, evaluated over the whole grid in one mapped
 call (``rprs.dynamics.effort.efforts``): with ID(mu, dmu, ddmu) = rho, c = ID(mu, 0, 0),
 a = ID(mu, 0, mu') - c and b = ID(mu, mu', mu'') - c, since C(mu, mu_dot) mu_dot is quadratic in
@@ -35,13 +40,18 @@ from toppra.constants import MAXU, MAXX
 from toppra.constraint import DiscretizationType, LinearConstraint
 from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
 
-from rprs.dynamics import kinematics as kin
 from rprs.dynamics.effort import TS, TaskSamples, efforts
-from rprs.dynamics.params import TABLE2, Geometry, Inertia, ReachLimits
 from rprs.dynamics.paths import DEG, ReferencePath
+from rprs.dynamics.pose import ReachError
+from rprs.dynamics.robot import Robot, robot_of
 from rprs.dynamics.trajectory import Trajectory
 
-JOINTS = ("th1", "th2", "th3", "d1", "d2", "d3")
+# Each kind of joint (``Joint.kind``): the ActuatorLimits fields of its effort and speed bounds, their
+# units, and the rprs retime flag of its effort bound.
+KINDS = {
+    "revolute": ("max_torque", "max_rotary_speed", "N m", "rad/s", "--max-torque"),
+    "prismatic": ("max_force", "max_prismatic_speed", "N", "m/s", "--max-force"),
+}
 SIDE = 1e-9  # path parameter step to each one-sided limit at a grid point
 MIN_STEP = 4 * SIDE  # the closest two grid points may be
 # Where no bound limits them (the path barely moves, or is near a stop), sd^2 and sdd are held to toppra's own
@@ -73,10 +83,23 @@ class Infeasible(Exception):
 
 @dataclass(frozen=True)
 class ActuatorLimits:
-    """Bounds on the joints: effort (N m rotary, N prismatic) and optionally speed (rad/s, m/s)."""
+    """Bounds on the joints, by kind: effort (N m revolute, N prismatic) and optionally speed (rad/s, m/s).
 
-    max_torque: float
-    max_force: float
+    A robot takes the bounds of the kinds of joint it has (``robot.kinds``) and no others: the 3-RPRS
+    (revolute and prismatic joints) both effort bounds, the 6-UPS (prismatic joints only) ``max_force``
+    with ``max_torque`` None; speed bounds for every kind it has, or none. ``of(robot)`` checks them
+    against a robot and gives them joint by joint.
+
+    Attributes
+    ----------
+    max_torque : N m, bound on |rho| of each revolute joint; None for a robot without one
+    max_force : N, bound on |rho| of each prismatic joint; None for a robot without one
+    max_rotary_speed : rad/s, bound on |q_dot| of each revolute joint; None for no speed bound
+    max_prismatic_speed : m/s, bound on |q_dot| of each prismatic joint; None for no speed bound
+    """
+
+    max_torque: float | None = None
+    max_force: float | None = None
     max_rotary_speed: float | None = None
     max_prismatic_speed: float | None = None
 
@@ -85,35 +108,74 @@ class ActuatorLimits:
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"actuator limits: {name} must be a positive finite number, got {v!r}")
-        if (self.max_rotary_speed is None) != (self.max_prismatic_speed is None):
-            raise ValueError("actuator limits: give both joint speed bounds (rotary rad/s, prismatic m/s) or neither")
+        if self.max_torque is None and self.max_force is None:
+            raise ValueError("actuator limits: give an effort bound (max_torque N m, max_force N, or both)")
 
-    @property
-    def effort(self) -> np.ndarray:
-        """(6,) effort bounds in q's order: N m x 3, N x 3."""
-        return np.r_[[self.max_torque] * 3, [self.max_force] * 3]
+    def of(self, robot: Robot) -> JointBounds:
+        """The bounds of each of the robot's joints, in q's order.
 
-    @property
-    def speed(self) -> np.ndarray | None:
-        """(6,) speed bounds in q's order, rad/s x 3, m/s x 3; None without."""
-        if self.max_rotary_speed is None:
-            return None
-        return np.r_[[self.max_rotary_speed] * 3, [self.max_prismatic_speed] * 3]
+        Raises
+        ------
+        ValueError
+            A kind of joint the robot has without its effort bound (the 3-RPRS without max_torque), a bound
+            of a kind it has not (max_torque for the 6-UPS), or speed bounds for some of its kinds only.
+        """
+        kinds = robot.kinds
+        speeds = [KINDS[k][1] for k in KINDS if k in kinds and getattr(self, KINDS[k][1]) is not None]
+        for kind, (effort, speed, unit, _, _) in KINDS.items():
+            joints = ", ".join(j.name for j in robot.joints if j.kind == kind)
+            if kind in kinds and getattr(self, effort) is None:
+                raise ValueError(
+                    f"actuator limits: the {robot.title} has {kind} joints ({joints}); give {effort} ({unit})"
+                )
+            for name in (effort, speed):
+                if kind not in kinds and getattr(self, name) is not None:
+                    raise ValueError(f"actuator limits: {name} bounds {kind} joints; the {robot.title} has none")
+            if speeds and kind in kinds and getattr(self, speed) is None:
+                wanted = ", ".join(f"{KINDS[k][1]} ({KINDS[k][3]})" for k in KINDS if k in kinds)
+                raise ValueError(
+                    f"actuator limits: give a speed bound for each kind of joint of the {robot.title} ({wanted}) "
+                    "or none"
+                )
+        effort = np.array([getattr(self, KINDS[k][0]) for k in kinds], dtype=float)
+        speed = np.array([getattr(self, KINDS[k][1]) for k in kinds], dtype=float) if speeds else None
+        return JointBounds(robot, effort, speed)
+
+    def as_dict(self) -> dict:
+        """The bounds given, SI (the speed bounds only where given)."""
+        d = {"max_torque_Nm": self.max_torque, "max_force_N": self.max_force}
+        d |= {"max_rotary_speed_rad_s": self.max_rotary_speed, "max_prismatic_speed_m_s": self.max_prismatic_speed}
+        return {k: v for k, v in d.items() if v is not None}
+
+
+@dataclass(frozen=True, eq=False)
+class JointBounds:
+    """ActuatorLimits joint by joint for one robot (``ActuatorLimits.of``), in q's order.
+
+    Attributes
+    ----------
+    robot : the Robot
+    effort : (6,) bound on |rho_i|, N m (revolute) or N (prismatic)
+    speed : (6,) bound on |q_dot_i|, rad/s or m/s; None without speed bounds
+    """
+
+    robot: Robot
+    effort: np.ndarray
+    speed: np.ndarray | None = None
 
     def names(self) -> list[str]:
-        """The name of every bound, efforts then speeds: rho_th1 .. rho_d3, qdot_th1 .. qdot_d3."""
-        return [f"rho_{j}" for j in JOINTS] + ([f"qdot_{j}" for j in JOINTS] if self.speed is not None else [])
+        """The name of every bound, efforts then speeds: rho_th1 .. rho_d3, qdot_th1 .. qdot_d3 for the 3-RPRS."""
+        cols = [j.column for j in self.robot.joints]
+        return [f"rho_{j}" for j in cols] + ([f"qdot_{j}" for j in cols] if self.speed is not None else [])
 
     def bounds(self) -> np.ndarray:
         """Every bound in the order of ``names``."""
         return self.effort if self.speed is None else np.r_[self.effort, self.speed]
 
-    def as_dict(self) -> dict:
-        """The bounds, SI; the speed bounds only where given."""
-        d: dict[str, float | None] = {"max_torque_Nm": self.max_torque, "max_force_N": self.max_force}
-        if self.speed is not None:
-            d |= {"max_rotary_speed_rad_s": self.max_rotary_speed, "max_prismatic_speed_m_s": self.max_prismatic_speed}
-        return d
+    def units(self) -> list[str]:
+        """The unit of every bound in the order of ``names``."""
+        kinds = self.robot.kinds
+        return [KINDS[k][2] for k in kinds] + ([KINDS[k][3] for k in kinds] if self.speed is not None else [])
 
 
 @dataclass(frozen=True, eq=False)
@@ -219,13 +281,13 @@ class GeometricPath:
 class _MotorConstraint(LinearConstraint):
     """toppra's canonical linear constraint of the joint efforts (and speeds), from precomputed coefficients."""
 
-    def __init__(self, coefficients):
+    def __init__(self, coefficients, title: str):
         super().__init__()
         self.coefficients = coefficients  # callable (path, gridpoints) -> (a, b, c, F, g, ubound, xbound)
         self.set_discretization_type(DiscretizationType.Interpolation)
         self.identical = True
         self.dof = 6
-        self._format_string = "    joint efforts and speeds of the 3-RPRS\n"
+        self._format_string = f"    joint efforts and speeds of the {title}\n"
 
     def compute_constraint_params(self, path, gridpoints, *args, **kwargs):
         a, b, c, F, g, ubound, xbound = self.coefficients(path, gridpoints)
@@ -249,9 +311,24 @@ class Coefficients:
 
 
 def coefficients(
-    path: GeometricPath, s, geom: Geometry, limits: ActuatorLimits, inertia: Inertia = TABLE2, payload: float = 0.0
+    path: GeometricPath, s, geom, limits: ActuatorLimits, inertia=None, payload: float = 0.0
 ) -> Coefficients:
-    """The second-order effort coefficients and the speed bound on sd^2 at path parameters s, in one mapped call."""
+    """The second-order effort coefficients and the speed bound on sd^2 at path parameters s, in one mapped call.
+
+    Parameters
+    ----------
+    path : the GeometricPath
+    s : path parameters (n,)
+    geom : a design of any robot (its geometry)
+    limits : the bounds (``ActuatorLimits.of`` the design's robot: only the speed bounds are used here)
+    inertia, payload : the nominal plant (the robot's default inertia, no payload by default), kg
+
+    Returns
+    -------
+    Coefficients: a, b, c (n, 2, 6) in N m or N per (1/s^2, 1/s^2, 1) and xmax (n,) in 1/s^2
+    """
+    robot = robot_of(geom)
+    speed = limits.of(robot).speed
     s = np.asarray(s, dtype=float)
     sides = np.stack([np.clip(s - SIDE, 0.0, 1.0), np.clip(s + SIDE, 0.0, 1.0)], axis=1).reshape(-1)
     mu, d1, d2 = path.derivatives(sides)
@@ -262,10 +339,10 @@ def coefficients(
     c = rho[0]
     a, b = rho[1] - c, rho[2] - c
     xmax = np.full(len(s), np.inf)
-    if limits.speed is not None:
-        qs = np.abs(np.einsum("nij,nj->ni", kin.jacobian(mu, geom), d1)).reshape(len(s), 2, 6)  # |J mu'|
+    if speed is not None:
+        qs = np.abs(np.einsum("nij,nj->ni", robot.jacobian(mu, geom), d1)).reshape(len(s), 2, 6)  # |J mu'|
         with np.errstate(divide="ignore", over="ignore"):  # inf where the path does not move a joint
-            xmax = np.min((limits.speed / qs) ** 2, axis=(1, 2))
+            xmax = np.min((speed / qs) ** 2, axis=(1, 2))
     return Coefficients(s, a, b, c, xmax)
 
 
@@ -277,11 +354,12 @@ class RetimeResult:
     ----------
     path : the GeometricPath retimed
     limits : the ActuatorLimits met
+    robot : the Robot of the design (its joints name the bounds: ``bounds`` = ``limits.of(robot)``)
     grid, sd : toppra's grid of s and the path speed there (1/s); ``t_grid`` the time at each (s)
     samples : the retimed trajectory at the control period (TaskSamples: t, mu, dmu, ddmu), SI
     s : the path parameter of each sample
-    rho : the joint efforts at the samples (N, 6), N m and N, from the inverse dynamics
-    qdot : the joint rates there (N, 6), rad/s and m/s
+    rho : the joint efforts at the samples (N, 6), N m (revolute) or N (prismatic), from the inverse dynamics
+    qdot : the joint rates there (N, 6), rad/s (revolute) or m/s (prismatic)
     original_peak : peak |rho| per joint along the original timing (6,), or None for a pose list
     """
 
@@ -294,7 +372,13 @@ class RetimeResult:
     s: np.ndarray
     rho: np.ndarray
     qdot: np.ndarray
+    robot: Robot
     original_peak: np.ndarray | None = None
+
+    @property
+    def bounds(self) -> JointBounds:
+        """The bounds joint by joint (``limits.of(robot)``)."""
+        return self.limits.of(self.robot)
 
     @property
     def duration(self) -> float:
@@ -314,14 +398,15 @@ class RetimeResult:
         return np.abs(self.qdot).max(axis=0)
 
     def utilisation(self) -> np.ndarray:
-        """(N, 6 or 12): |rho_i| / bound and, with speed bounds, |qdot_i| / bound, in ``limits.names()``'s order."""
-        use = np.abs(self.rho) / self.limits.effort
-        if self.limits.speed is not None:
-            use = np.concatenate([use, np.abs(self.qdot) / self.limits.speed], axis=1)
+        """(N, 6 or 12): |rho_i| / bound and, with speed bounds, |qdot_i| / bound, in ``bounds.names()``'s order."""
+        b = self.bounds
+        use = np.abs(self.rho) / b.effort
+        if b.speed is not None:
+            use = np.concatenate([use, np.abs(self.qdot) / b.speed], axis=1)
         return use
 
     def active(self) -> np.ndarray:
-        """Per sample, the index (in ``limits.names()``) of the bound most used, or -1 where none is active."""
+        """Per sample, the index (in ``bounds.names()``) of the bound most used, or -1 where none is active."""
         use = self.utilisation()
         k = np.argmax(use, axis=1)
         return np.where(use[np.arange(len(k)), k] >= ACTIVE, k, -1)
@@ -329,7 +414,7 @@ class RetimeResult:
     def active_share(self) -> dict[str, float]:
         """The share of the retimed time each bound is active (only the bounds that ever are)."""
         k = self.active()
-        names = self.limits.names()
+        names = self.bounds.names()
         return {names[i]: float(np.mean(k == i)) for i in np.unique(k[k >= 0])}
 
     def trajectory(self, name: str | None = None) -> Trajectory:
@@ -338,10 +423,11 @@ class RetimeResult:
         return Trajectory.from_samples(sm.t, sm.mu, sm.dmu, sm.ddmu, name=name or f"{self.path.name}-retimed")
 
     def as_dict(self) -> dict:
-        """The figures of the report, SI (strict JSON once passed through rprs.jsonout)."""
+        """The figures of the report, SI (strict JSON once passed through rprs.util.jsonout)."""
         T0 = self.original_duration
-        bounds = self.limits.bounds()
-        peaks = np.r_[self.peak_rho, self.peak_qdot] if self.limits.speed is not None else self.peak_rho
+        jb = self.bounds
+        bounds, names = jb.bounds(), jb.names()
+        peaks = np.r_[self.peak_rho, self.peak_qdot] if jb.speed is not None else self.peak_rho
         out = {
             "path": self.path.name,
             "duration_s": self.duration,
@@ -351,12 +437,13 @@ class RetimeResult:
             "samples": len(self.samples),
             "sample_period_s": TS,
             "limits": self.limits.as_dict(),
-            "joints": list(JOINTS),
+            "robot": self.robot.name,
+            "joints": [j.column for j in self.robot.joints],
             "peak_rho": self.peak_rho.tolist(),
             "peak_qdot": self.peak_qdot.tolist(),
             "original_peak_rho": None if self.original_peak is None else self.original_peak.tolist(),
-            "bounds": dict(zip(self.limits.names(), bounds.tolist())),
-            "peak_over_bound": dict(zip(self.limits.names(), (peaks / bounds).tolist())),
+            "bounds": dict(zip(names, bounds.tolist())),
+            "peak_over_bound": dict(zip(names, (peaks / bounds).tolist())),
             "active_share": self.active_share(),
             "holds": len(self.path.holds),
             "hold_time_s": self.path.hold_time if T0 is not None else 0.0,
@@ -373,7 +460,7 @@ class RetimeResult:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        t, use, names = self.samples.t, self.utilisation(), self.limits.names()
+        t, use, names = self.samples.t, self.utilisation(), self.bounds.names()
         fig, (ax, ax2) = plt.subplots(
             2, 1, figsize=(9, 6.5), sharex=True, constrained_layout=True, gridspec_kw={"height_ratios": [3, 2]}
         )
@@ -406,12 +493,12 @@ class RetimeResult:
 
 def retime(
     path: GeometricPath,
-    geom: Geometry,
+    geom,
     limits: ActuatorLimits,
     *,
-    inertia: Inertia = TABLE2,
+    inertia=None,
     payload: float = 0.0,
-    reach: ReachLimits = ReachLimits(),
+    reach=None,
     grid: int = 1000,
     Ts: float = TS,
     original_peaks: bool = True,
@@ -421,9 +508,11 @@ def retime(
     Parameters
     ----------
     path : a GeometricPath (``GeometricPath.of_path`` or ``of_poses``)
-    geom, inertia, payload : the design and its nominal plant (Table 2, no payload, no friction)
-    limits : effort (and speed) bounds of the joints
-    reach : the reach limits every sample must meet
+    geom : the design, of any robot (``robot_of``)
+    inertia, payload : its nominal plant: the robot's inertias (default its own, Table 2 for the 3-RPRS)
+        and a payload at P (kg); no friction
+    limits : effort (and speed) bounds of the joints, for the kinds of joint the robot has
+    reach : the reach limits every sample must meet (the robot's limits; default its defaults)
     grid : toppra's grid points, uniform in s
     Ts : s, the period of the samples of the result
     original_peaks : also take the peak efforts along the path's own timing (a timed path's), as
@@ -436,8 +525,18 @@ def retime(
     Infeasible
         Where no timing meets the bounds: gravity alone exceeds one, or toppra finds none.
     ValueError
-        For bad arguments.
+        For bad arguments: bounds that do not fit the robot's joints (``ActuatorLimits.of``), inertias or
+        reach limits of another robot, a grid out of range.
     """
+    robot = robot_of(geom)
+    limits.of(robot)  # the bounds fit the robot's joints
+    inertia = robot.inertia() if inertia is None else inertia
+    reach = robot.limits() if reach is None else reach
+    for what, value, cls in (("inertia", inertia, robot.inertia), ("reach", reach, robot.limits)):
+        if not isinstance(value, cls):
+            raise ValueError(
+                f"{what}: the {robot.title}'s design takes its own {cls.__name__}, got {type(value).__name__}"
+            )
     if not (isinstance(grid, int) and 10 <= grid <= MAX_GRID):
         raise ValueError(f"the grid needs 10 to {MAX_GRID} points, got {grid!r}")
     s_grid = _around_holds(path, np.linspace(0.0, 1.0, grid))
@@ -459,19 +558,21 @@ def retime(
 
 def _attempt(path, s_grid, geom, limits, inertia, payload, reach, Ts) -> RetimeResult:
     """The fastest timing on one grid of s, with its samples' efforts and rates."""
+    robot = robot_of(geom)
     _require_reachable(path, path.derivatives(s_grid)[0], s_grid, geom, reach)
     k = coefficients(path, s_grid, geom, limits, inertia, payload)
     if not all(np.isfinite(x).all() for x in (k.a, k.b, k.c)):
         i = int(np.flatnonzero(~np.isfinite(k.c).all(axis=(1, 2)) | ~np.isfinite(k.a + k.b).all(axis=(1, 2)))[0])
         raise Infeasible(f"the efforts do not exist at s = {s_grid[i]:.6g} (the forward singularity)", s_grid[i])
-    _require_static(k, limits)  # judged against the given bounds
-    limits = _margined(k, limits)
+    _require_static(k, limits.of(robot))  # judged against the given bounds
+    limits = _margined(k, limits, robot)
+    effort = limits.of(robot).effort
     # Rest to rest between the holds, each piece its own problem; a hold takes no time.
     cut = np.flatnonzero(np.isin(s_grid, np.ravel(path.holds)))
     pieces = np.r_[0, cut, len(s_grid) - 1].reshape(-1, 2)  # (first, last) grid index of each moving piece
     sd = np.zeros(len(s_grid))
     for i, j in pieces:
-        sd[i : j + 1] = _solve(k.part(i, j + 1), limits)
+        sd[i : j + 1] = _solve(k.part(i, j + 1), effort, robot.title)
     hold = np.zeros(len(s_grid) - 1, dtype=bool)
     hold[pieces[1:, 0] - 1] = True  # the interval from a hold's start to its end
     with np.errstate(divide="ignore"):
@@ -481,17 +582,18 @@ def _attempt(path, s_grid, geom, limits, inertia, payload, reach, Ts) -> RetimeR
         raise Infeasible(f"the path cannot move past s = {s_grid[i]:.6g} within the bounds", s_grid[i])
     t_grid = np.r_[0.0, np.cumsum(dt)]
     if t_grid[-1] / Ts > MAX_SAMPLES:
+        flags = ", ".join(["--max-joint-speed"] + [KINDS[kind][4] for kind in KINDS if kind in robot.kinds])
         raise Infeasible(
             f"the fastest timing within the bounds takes {t_grid[-1]:.6g} s, over {MAX_SAMPLES:.0e} samples at "
-            f"{Ts * 1e3:g} ms: too slow to write; raise the bounds (--max-joint-speed, --max-torque, --max-force)"
+            f"{Ts * 1e3:g} ms: too slow to write; raise the bounds ({flags})"
         )
     t, s, sdot, sddot = _timing(s_grid, sd, t_grid, Ts)
     mu, d1, d2 = path.derivatives(s)
     samples = TaskSamples(t, mu, d1 * sdot[:, None], d1 * sddot[:, None] + d2 * (sdot * sdot)[:, None])
     _require_reachable(path, mu, s, geom, reach)
     rho = efforts(samples, geom, inertia, payload, keep=True).series[0]
-    qdot = np.einsum("nij,nj->ni", kin.jacobian(mu, geom), samples.dmu)
-    return RetimeResult(path, limits, s_grid, sd, t_grid, samples, s, rho, qdot)
+    qdot = np.einsum("nij,nj->ni", robot.jacobian(mu, geom), samples.dmu)
+    return RetimeResult(path, limits, s_grid, sd, t_grid, samples, s, rho, qdot, robot)
 
 
 def _around_holds(path: GeometricPath, s_grid) -> np.ndarray:
@@ -520,53 +622,53 @@ def _refined(s_grid, s, over) -> np.ndarray:
     return out[keep]
 
 
-def _require_reachable(path: GeometricPath, mu, s, geom: Geometry, reach: ReachLimits) -> None:
-    """ReachError naming the first pose of ``mu`` (at parameters s) that breaks a reach limit."""
-    w = kin.worst_margin(kin.margins(mu, geom, reach))
+def _require_reachable(path: GeometricPath, mu, s, geom, reach) -> None:
+    """ReachError naming the first pose of ``mu`` (at parameters s) that breaks a reach limit of the robot."""
+    robot = robot_of(geom)
+    w = robot.worst_margin(robot.margins(mu, geom, reach))
     bad = np.logical_or.reduce([v < 0 for v in w.values()])
     if bad.any():
         i = int(np.argmax(bad))
         where = f"s = {s[i]:.6g}" + (f", t = {path.t0 + s[i] * (path.t1 - path.t0):.6g} s" if path.timed else "")
-        raise kin.ReachError(kin.check_pose(mu[i], geom, reach).violations, mu[i], prefix=f"the path at {where}: ")
+        raise ReachError(robot.check_pose(mu[i], geom, reach).violations, mu[i], prefix=f"the path at {where}: ")
 
 
-def _require_static(k: Coefficients, limits: ActuatorLimits) -> None:
+def _require_static(k: Coefficients, bounds: JointBounds) -> None:
     """Infeasible where gravity alone (rho = c: the robot held still) needs more than a bound."""
-    over = np.abs(k.c).max(axis=1) / limits.effort  # (n, 6)
+    over = np.abs(k.c).max(axis=1) / bounds.effort  # (n, 6)
     if over.max() > 1:
         i, j = np.unravel_index(int(np.argmax(over)), over.shape)
-        need, bound = float(np.abs(k.c[i, :, j]).max()), float(limits.effort[j])
-        unit = "N m" if j < 3 else "N"
-        flag = "--max-torque" if j < 3 else "--max-force"
+        need, bound = float(np.abs(k.c[i, :, j]).max()), float(bounds.effort[j])
+        joint = bounds.robot.joints[j]
+        _, _, unit, _, flag = KINDS[joint.kind]
         raise Infeasible(
-            f"gravity alone needs |rho_{JOINTS[j]}| = {need:.6g} {unit} at s = {k.s[i]:.6g}, above the bound "
+            f"gravity alone needs |rho_{joint.column}| = {need:.6g} {unit} at s = {k.s[i]:.6g}, above the bound "
             f"{bound:.6g} {unit} ({flag}): no timing can hold the platform there",
             float(k.s[i]),
-            JOINTS[j],
+            joint.column,
             need,
             bound,
         )
 
 
-def _margined(k: Coefficients, limits: ActuatorLimits) -> ActuatorLimits:
+def _margined(k: Coefficients, limits: ActuatorLimits, robot: Robot) -> ActuatorLimits:
     """The bounds toppra is solved for: RTOL below the given ones, or less where gravity needs more.
 
-    An effort bound that gravity alone (rho = c) needs more than bound / (1 + RTOL) of is solved at
-    just above that need (never above the bound itself): the margin shapes the timing only.
+    An effort bound that gravity alone (rho = c) needs more than bound / (1 + RTOL) of, at any joint of
+    its kind, is solved at just above that need (never above the bound itself): the margin shapes the
+    timing only. The bounds of a kind the robot has not stay None.
     """
     need = np.abs(k.c).max(axis=(0, 1)) if len(k.s) else np.zeros(6)  # (6,)
-    rotary, prismatic = float(need[:3].max()), float(need[3:].max())
-
-    def capped(bound, static=0.0):
-        return min(bound, max(bound / (1 + RTOL), static * (1 + 1e-9)))
-
-    speed = {}
-    if limits.max_rotary_speed is not None and limits.max_prismatic_speed is not None:
-        speed = {"max_rotary_speed": limits.max_rotary_speed / (1 + RTOL)}
-        speed["max_prismatic_speed"] = limits.max_prismatic_speed / (1 + RTOL)
-    return dataclasses.replace(
-        limits, max_torque=capped(limits.max_torque, rotary), max_force=capped(limits.max_force, prismatic), **speed
-    )
+    changed = {}
+    for kind, (effort, speed, *_) in KINDS.items():
+        cols = [i for i, x in enumerate(robot.kinds) if x == kind]
+        if not cols:
+            continue
+        bound, static = getattr(limits, effort), float(need[cols].max())
+        changed[effort] = min(bound, max(bound / (1 + RTOL), static * (1 + 1e-9)))
+        if getattr(limits, speed) is not None:
+            changed[speed] = getattr(limits, speed) / (1 + RTOL)
+    return dataclasses.replace(limits, **changed)
 
 
 @dataclass(frozen=True)
@@ -577,9 +679,12 @@ class _Span:
     dof: int = 6
 
 
-def _solve(k: Coefficients, limits: ActuatorLimits) -> np.ndarray:
-    """toppra's fastest sd at the grid points k.s, from rest to rest; Infeasible if it finds none."""
-    bounds = np.tile(limits.effort, 2)
+def _solve(k: Coefficients, effort: np.ndarray, title: str) -> np.ndarray:
+    """toppra's fastest sd at the grid points k.s, from rest to rest, within |rho_i| <= effort[i] (6,).
+
+    Infeasible if it finds none; ``title`` names the robot in toppra's description of the constraint.
+    """
+    bounds = np.tile(effort, 2)
     F = np.r_[np.eye(12), -np.eye(12)]
     g = np.r_[bounds, bounds]
     xmax = np.minimum(k.xmax, SD_MAX**2)
@@ -591,7 +696,7 @@ def _solve(k: Coefficients, limits: ActuatorLimits) -> np.ndarray:
         return k.a.reshape(n, 12), k.b.reshape(n, 12), k.c.reshape(n, 12), F, g, ubound, xbound
 
     span = _Span(np.array([k.s[0], k.s[-1]]))
-    algo = toppra.algorithm.TOPPRA([_MotorConstraint(params)], span, gridpoints=k.s, solver_wrapper="seidel")
+    algo = toppra.algorithm.TOPPRA([_MotorConstraint(params, title)], span, gridpoints=k.s, solver_wrapper="seidel")
     sdd, sd, _ = algo.compute_parameterization(0.0, 0.0)
     if sd is None or not np.isfinite(sd).all():
         code = algo.problem_data.return_code
@@ -618,6 +723,8 @@ __all__ = [
     "MAX_GRID",
     "MAX_SAMPLES",
     "ActuatorLimits",
+    "JointBounds",
+    "KINDS",
     "GeometricPath",
     "RetimeResult",
     "Infeasible",

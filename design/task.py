@@ -6,7 +6,8 @@ path sampled in time, a list of poses, or the union of several. Every task offer
 - ``seed_poses()``: a small set to start the sizing's active set from;
 - ``scan_poses()``: the full scan (the box grid, every path sample, every pose);
 - ``certify(geom)``: the worst margin per limit over the whole continuous task, where
-  it occurs, and (along a path) every crossing of the forward singularity;
+  it occurs, and (along a path) every crossing of the forward singularity, for the robot
+  of ``geom`` (``robot_of``) and its limits (its ``limits()`` by default);
 - ``describe()``: what a design file records as "certified for".
 """
 
@@ -18,10 +19,23 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from rprs.dynamics import kinematics as kin
-from rprs.dynamics.params import Box, Geometry, ReachLimits
+from rprs.dynamics.params import Box
+from rprs.dynamics.robot import Robot, robot_of
+from rprs.util.runtime import memo
 
-from .workspace import Report, Worst, box_poses, check_box, orientation_rows, worst_over_poses
+from .workspace import (
+    EXACT,
+    N_XY,
+    N_Z,
+    SAMPLED,
+    Report,
+    Worst,
+    box_poses,
+    check_box,
+    leg_fields,
+    orientation_rows,
+    worst_over_poses,
+)
 
 if TYPE_CHECKING:
     from rprs.dynamics.paths import ReferencePath
@@ -43,7 +57,7 @@ class Task(Protocol):
 
     def scan_poses(self) -> np.ndarray: ...
 
-    def certify(self, geom: Geometry, limits: ReachLimits = ...) -> Report: ...
+    def certify(self, geom, limits=None) -> Report: ...
 
     def describe(self) -> dict: ...
 
@@ -53,11 +67,17 @@ class Task(Protocol):
 
 @dataclass(frozen=True)
 class BoxTask:
-    """Every position of a box, held at each orientation (rows of [alpha, beta, gamma], rad)."""
+    """Every position of a box, held at each orientation (rows of [alpha, beta, gamma], rad).
+
+    ``n`` is the scan grid's points per axis (``scan_poses``); ``n_xy`` and ``n_z`` the
+    certificate's dense scan of the limits a robot has no closed form for (``check_box``).
+    """
 
     box: Box
     orientations: np.ndarray | None = None
     n: int = 11  # scan grid points per axis, faces, edges and corners included
+    n_xy: int = N_XY
+    n_z: int = N_Z
 
     def __post_init__(self):
         object.__setattr__(self, "orientations", orientation_rows(self.orientations))
@@ -70,8 +90,8 @@ class BoxTask:
     def scan_poses(self) -> np.ndarray:
         return box_poses(self.box, self.orientations, self.n)
 
-    def certify(self, geom: Geometry, limits: ReachLimits = ReachLimits()) -> Report:
-        return check_box(geom, self.box, self.orientations, limits)
+    def certify(self, geom, limits=None) -> Report:
+        return check_box(geom, self.box, self.orientations, limits, self.n_xy, self.n_z)
 
     def describe(self) -> dict:
         assert self.orientations is not None  # __post_init__ made it rows of angles
@@ -106,8 +126,8 @@ class PoseTask:
     def scan_poses(self) -> np.ndarray:
         return self.poses
 
-    def certify(self, geom: Geometry, limits: ReachLimits = ReachLimits()) -> Report:
-        return worst_over_poses(self.poses, geom, limits)
+    def certify(self, geom, limits=None) -> Report:
+        return worst_over_poses(self.poses, geom, limits, method=EXACT)  # the poses are the whole task
 
     def describe(self) -> dict:
         return {"kind": "poses", "name": self.name, "poses": self.poses.tolist()}
@@ -205,9 +225,10 @@ class PathTask:
     """A path followed in time, certified continuously: dense samples, then every local minimum refined.
 
     The samples (``times``, from ``sample_times``) are at most ``sample_period`` (10 ms at most,
-    SPEC) apart, and at most 1 mm or 0.5 deg of pose change apart, whichever is denser. Each
-    margin (per leg and side, and s) is sampled; each local minimum is refined between its
-    neighbours by golden-section search on the path itself. Each sign change of s between
+    SPEC) apart, and at most 1 mm or 0.5 deg of pose change apart, whichever is denser. Every
+    column of every margin of the design's robot (per leg and side, per pair of legs, and s:
+    ``series``) is sampled; each local minimum is refined between its neighbours by
+    golden-section search on the path itself. Each sign change of s between
     two samples is a crossing of the forward singularity, and so are the two ends of a dip of
     s below zero between positive samples (a refined minimum) or of a rise above zero between
     negative ones (a refined maximum). The samples are judged a piece at a time, so memory
@@ -248,22 +269,25 @@ class PathTask:
         extra = ", ".join(f"{k} {v:g}" for k, v in d.items() if k in ("omega", "orientation_scale"))
         return f"the {self.path.name}" + (f" ({extra})" if extra else "")
 
-    def certify(self, geom: Geometry, limits: ReachLimits = ReachLimits()) -> Report:
+    def certify(self, geom, limits=None) -> Report:
+        robot = robot_of(geom)
+        limits = limits or robot.limits()
+        S = series(robot)
         t = self.times
         n = len(t)
         s = np.empty(n)  # s at every sample, for the crossings
-        found: list[list[np.ndarray]] = [[] for _ in _SERIES]  # per series, its local minima's sample indices
+        found: list[list[np.ndarray]] = [[] for _ in S.keys]  # per series, its local minima's sample indices
         changes = []  # i where s changes sign between samples i and i + 1
         sample_worst = None
         for a in range(0, n, PIECE):
             b = min(a + PIECE, n)
             lo, hi = max(a - 1, 0), min(b + 1, n)  # a neighbour on each side, to judge the piece's own ends
             mu = self.poses_at(t[lo:hi])
-            m = kin.margins(mu, geom, limits)
-            V = _series_values(m)
+            m = robot.margins(mu, geom, limits)
+            V = S.values(m)
             own = slice(a - lo, b - lo)
             s[a:b] = m["singularity"][own] + limits.s_min
-            for c in range(len(_SERIES)):
+            for c in range(len(S.keys)):
                 k = _local_minima(V[:, c]) + lo
                 found[c].append(k[(k >= a) & (k < b)])
             sv = m["singularity"] + limits.s_min
@@ -275,26 +299,24 @@ class PathTask:
         # Candidates, series by series in order of time: the order in which ties are settled.
         code = np.concatenate([np.full(sum(len(k) for k in f), c) for c, f in enumerate(found)]).astype(int)
         k = np.concatenate([np.concatenate(f) for f in found]).astype(int)
-        rise = _SERIES_SIGN[code] < 0
+        rise = S.sign[code] < 0
         keep = ~rise | (s[k] < 0)  # a maximum of s matters only below zero: it may rise above it between samples
         code, k, rise = code[keep], k[keep], rise[keep]
         tm, value = self._refine(code, t[np.maximum(k - 1, 0)], t[np.minimum(k + 1, n - 1)], geom, limits)
         evaluations = n + len(code) * (self.refine_iterations + 2)
         worst = dict(sample_worst.worst)
-        for name in kin.LIMIT_NAMES:
-            sel = np.flatnonzero(np.isin(code, _LIMIT_CODES[name]))
+        for name in robot.limit_names:
+            sel = np.flatnonzero(np.isin(code, S.codes[name]))
             if len(sel):
                 j = sel[int(np.argmin(value[sel]))]
                 if value[j] < worst[name].margin:
-                    leg = _SERIES[code[j]][1]
-                    worst[name] = Worst(
-                        float(value[j]), self.poses_at(tm[j]), None if leg is None else leg + 1, float(tm[j])
-                    )
+                    legs = leg_fields(S.legs[code[j]])
+                    worst[name] = Worst(float(value[j]), self.poses_at(tm[j]), time=float(tm[j]), **legs)
         # Crossings: every sign change between samples, and both ends of a refined dip (or rise) of s
         # through zero between samples on the other side of it.
         k = np.concatenate(changes).astype(int)
         brackets = [(t[k], t[k + 1], s[k])]
-        sing = _SERIES_KEY[code] == "singularity"
+        sing = S.key[code] == "singularity"
         s_m = np.where(rise, -value, value) + limits.s_min  # s at the refined extremum
         i = np.searchsorted(t, tm)
         inner = sing & (i > 0) & (i < n)
@@ -303,22 +325,25 @@ class PathTask:
         brackets += [(t[i - 1][lone], tm[lone], s[i - 1][lone]), (tm[lone], t[i][lone], s_m[lone])]
         lo_t, hi_t, s_lo = (np.concatenate(x) for x in zip(*brackets))
         crossings = self._roots(lo_t, hi_t, s_lo, geom, limits)
-        return Report(worst, evaluations, sorted({float(x) for x in crossings}))
+        method = dict.fromkeys(robot.limit_names, SAMPLED)
+        return Report(worst, evaluations, sorted({float(x) for x in crossings}), method=method)
 
     def _refine(self, code, a, b, geom, limits):
         """Golden-section search on every candidate bracket [a, b] at once: (t_min, value_min) arrays.
 
-        ``code`` names each candidate's series (``_SERIES``); the series of sign -1 (s's maxima)
+        ``code`` names each candidate's series (``Series``); the series of sign -1 (s's maxima)
         is searched, and returned, negated.
         """
         if not len(code):
             return np.zeros(0), np.zeros(0)
+        robot = robot_of(geom)
+        S = series(robot)
 
         def f(tt):
             out = np.empty(len(tt))
             for p in range(0, len(tt), PIECE):  # bounded memory however many candidates
                 q = slice(p, p + PIECE)
-                v = _series_values(kin.margins(self.poses_at(tt[q]), geom, limits))
+                v = S.values(robot.margins(self.poses_at(tt[q]), geom, limits))
                 out[q] = v[np.arange(len(v)), code[q]]
             return out
 
@@ -343,33 +368,59 @@ class PathTask:
         """The zero of s in each bracket [a, b] (s of sign sa at a, of the other sign at b), by bisection to 1 ns."""
         if not len(a):
             return np.zeros(0)
+        robot = robot_of(geom)
         a, b = a.astype(float), b.astype(float)
         for _ in range(int(math.ceil(math.log2(self.sample_period / 1e-9)))):
             mid = 0.5 * (a + b)
-            sm = kin.margins(self.poses_at(mid), geom, limits)["singularity"] + limits.s_min
+            sm = robot.margins(self.poses_at(mid), geom, limits)["singularity"] + limits.s_min
             same = np.sign(sm) == np.sign(sa)
             a, b = np.where(same, mid, a), np.where(same, b, mid)
         return 0.5 * (a + b)
 
 
-# The sampled series of a path's certificate: each margin of kin.margins per leg, s, and s once more
-# (sign -1) for its maxima, which can rise above zero between samples below it.
-_SERIES: list[tuple[str, int | None]] = [
-    *((key, leg) for key in kin.MARGIN_KEYS if key != "singularity" for leg in range(3)),
-    ("singularity", None),
-    ("singularity", None),
-]
-_SERIES_KEY = np.array([key for key, _ in _SERIES])
-_SERIES_SIGN = np.r_[np.ones(len(_SERIES) - 1), -1.0]
-_LIMIT_CODES = {
-    name: [c for c, (key, _) in enumerate(_SERIES[:-1]) if kin.MARGIN_KEYS[key] == name] for name in kin.LIMIT_NAMES
-}
+@dataclass(frozen=True, eq=False)
+class Series:
+    """The sampled series of a robot's path certificate: every column of every margin key (per leg,
+    per pair of legs, per pose) with the limit it belongs to, then s once more (sign -1) for its
+    maxima, which can rise above zero between samples below it.
+
+    Attributes
+    ----------
+    keys : the series' (margin key, column or None)
+    key, sign : arrays of each series' key and sign (+1, or -1 for s's maxima)
+    legs : the legs of each series' column (1-based tuples, None for a key of one value a pose)
+    codes : limit -> the series (indices) of that limit, s's maxima left out
+    """
+
+    keys: list
+    key: np.ndarray
+    sign: np.ndarray
+    legs: list
+    codes: dict
+
+    def values(self, m: dict[str, np.ndarray]) -> np.ndarray:
+        """The margins at n poses as the columns of the series, each signed: (n, len(keys))."""
+        cols = [m[key] if col is None else m[key][:, col] for key, col in self.keys]
+        return np.stack(cols, axis=1) * self.sign
 
 
-def _series_values(m: dict[str, np.ndarray]) -> np.ndarray:
-    """The margins of ``kin.margins`` at n poses as the columns of _SERIES, each signed: (n, len(_SERIES))."""
-    cols = [m[key] if leg is None else m[key][:, leg] for key, leg in _SERIES]
-    return np.stack(cols, axis=1) * _SERIES_SIGN
+@memo
+def series(robot: Robot) -> Series:
+    """The path certificate's series of a robot, in the order of its ``margin_keys`` (ties settle in it)."""
+    keys, legs, limit = [], [], []
+    for key, (name, cols) in robot.margin_keys.items():
+        if key == "singularity":
+            continue
+        for c, leg in enumerate(cols) if cols is not None else [(None, None)]:
+            keys.append((key, c))
+            legs.append(leg)
+            limit.append(name)
+    keys += [("singularity", None), ("singularity", None)]
+    legs += [None, None]
+    limit += ["singularity", None]
+    codes = {name: [c for c, x in enumerate(limit) if x == name] for name in robot.limit_names}
+    sign = np.r_[np.ones(len(keys) - 1), -1.0]
+    return Series(keys, np.array([k for k, _ in keys]), sign, legs, codes)
 
 
 def _earliest_worst(first: Report, then: Report) -> Report:
@@ -398,7 +449,7 @@ class UnionTask:
     def scan_poses(self) -> np.ndarray:
         return np.concatenate([t.scan_poses() for t in self.tasks])
 
-    def certify(self, geom: Geometry, limits: ReachLimits = ReachLimits()) -> Report:
+    def certify(self, geom, limits=None) -> Report:
         reports = [t.certify(geom, limits) for t in self.tasks]
         out = reports[0]
         for r in reports[1:]:
@@ -413,29 +464,12 @@ class UnionTask:
         return " and ".join(t.label for t in self.tasks)
 
 
-def task_from_description(d: dict) -> Task:
-    """Rebuild a task from a design file's ``certified_for`` entry."""
-    from rprs.dynamics.paths import from_description
-
-    kind = d.get("kind")
-    if kind == "box":
-        return BoxTask(Box(**d["box"]), np.asarray(d.get("orientations_rad", [[0, 0, 0]]), dtype=float))
-    if kind == "poses":
-        return PoseTask(np.asarray(d["poses"], dtype=float), d.get("name", "poses"))
-    if kind == "path":
-        return PathTask(from_description(d), float(d.get("sample_period", SAMPLE_PERIOD)))
-    if kind == "union":
-        return UnionTask(tuple(task_from_description(t) for t in d["tasks"]))
-    raise ValueError(f"unknown task kind {kind!r}")
-
-
 __all__ = [
     "Task",
     "BoxTask",
     "PoseTask",
     "PathTask",
     "UnionTask",
-    "task_from_description",
     "sample_times",
     "SAMPLE_PERIOD",
     "POSITION_STEP",

@@ -1,4 +1,7 @@
-"""Parameters, kinematics and the CasADi model of the 3-RPRS (the bottom layer of the toolkit).
+"""Robots, their parameters, kinematics and CasADi models (the bottom layer of the toolkit but rprs.util).
+
+The names here are the 3-RPRS's, the default robot; every robot (``robots()``, the 6-UPS
+among them) answers the same through its ``Robot`` (``get(name)``, ``robot_of(design)``).
 
 >>> from rprs.dynamics import model, ik, DESIGNS
 """
@@ -29,6 +32,7 @@ from .params import (
     design,
     workspace,
 )
+from .robot import Joint, Robot, Variable, get, robot_of, robots
 
 _LAZY = {"Library": "equations", "Model": "equations", "library": "equations", "model": "equations"}
 
@@ -53,24 +57,30 @@ __all__ = [
     "GeometryBatch",
     "IKSolution",
     "Inertia",
+    "Joint",
     "LIMIT_NAMES",
     "Library",
     "Model",
     "ReachError",
     "ReachLimits",
+    "Robot",
     "TABLE2",
+    "Variable",
     "WORKSPACES",
     "check_pose",
     "design",
     "fk",
     "fk_all",
     "fk_track",
+    "get",
     "ik",
     "jacobian",
     "library",
     "margins",
     "model",
     "require_reachable",
+    "robot_of",
+    "robots",
     "singularity_measure",
     "workspace",
     "worst_margin",

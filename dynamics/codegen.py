@@ -60,8 +60,9 @@ from pathlib import Path
 
 import casadi as ca
 
-from rprs.files import Untrusted, open_trusted_dir, read_trusted
-from rprs.runtime import memo, say_once
+from rprs.util import parallel
+from rprs.util.files import Untrusted, open_trusted_dir, read_trusted
+from rprs.util.runtime import memo, say_once
 
 CFLAGS = ["-O2", "-fPIC", "-shared"]
 LEFTOVER_AGE = 3600.0  # s: a .bad-* file or tmp* folder in the cache this old is a killed process's
@@ -121,7 +122,7 @@ def _configured() -> Path:
 
 
 def _open_dir(path: Path, create: bool = False) -> int:
-    """A descriptor of the cache folder ``path``, checked up from the root (``rprs.files.open_trusted_dir``)."""
+    """A descriptor of the cache folder ``path``, checked up from the root (``rprs.util.files.open_trusted_dir``)."""
     return open_trusted_dir(path, create=create, what="the cache")
 
 
@@ -767,6 +768,10 @@ def install_library_files(items) -> list[Path]:
         notice(("install", str(e)), f"shipped libraries cannot be installed ({e}); building this process's own")
     return done
 
+
+
+# Every Dask executor ships the libraries this process has loaded to its workers.
+parallel.ship_libraries(library_files, install_library_files)
 
 __all__ = [
     "compile_library",

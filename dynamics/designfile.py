@@ -1,12 +1,13 @@
 """The design file: one JSON file that carries a design from the optimiser to the simulators.
 
-Layout (``"format": "rprs-design/1"``)::
+Layout (``"format": "rprs-design/2"``)::
 
     {
-      "format": "rprs-design/1",
-      "geometry": {"r": m, "l": m, "d_max": m, "delta": m, "psi": [rad, rad, rad], "R": m or null},
-      "limits": {"phi_min": rad, "phi_max": rad, "rho_min": m, "s_min": 1},
-      "inertia": {"m_a": kg, ..., "I_pz": kg m^2} or null,
+      "format": "rprs-design/2",
+      "robot": "rprs" | "ups" | ...,      # the robot's name (``rprs.dynamics.robot.robots()``)
+      "geometry": {field: value, ...},    # the robot's geometry dataclass, field by field
+      "limits": {field: value, ...},      # its reach-limits dataclass
+      "inertia": {field: value, ...} or null,   # its inertia dataclass; null: the robot's defaults
       "certified_for": {"kind": "box" | "path" | "poses" | "union", ...,
                         "efforts"?: {"max_torque_Nm"?, "max_force_N"?, "payload_kg", "friction", "Ts",
                                      "peak_torque_Nm", "peak_force_N", "active": [bound]}} or null,
@@ -15,10 +16,21 @@ Layout (``"format": "rprs-design/1"``)::
       "provenance": {"toolkit": "rprs X.Y.Z", "method": ..., "seed": ..., "evaluations": ..., "date": ISO 8601}
     }
 
+The sections are written and read through ``dataclasses.fields`` of the robot's own
+``geometry``, ``limits`` and ``inertia`` classes, so a robot needs nothing here: the
+3-RPRS's geometry is {"r", "l", "d_max", "delta", "psi", "R"} (m, rad; R null means d_max),
+the 6-UPS's {"R_b", "R_p", "L_min", "stroke", "beta_b", "beta_p"} (m, rad). A field with a
+default may be left out (it takes the default); one without must be given. A tuple field
+(the 3-RPRS's psi) is a list of that many numbers; a field whose default is None may be null.
+
+``"rprs-design/1"`` files (before robots had names) are read as 3-RPRS designs: the same
+layout without ``"robot"``. Files are always written as ``"rprs-design/2"``.
+
 Everything is SI. Floats are written with Python's shortest round-trip repr, so a file
 reads back to exactly the numbers that were saved. A file that is missing, malformed
 or of an unknown format raises ``DesignFileError``, which names the field; so does a key
-given twice (JSON would keep the last silently), and a value outside its physical range
+that is not the robot's (a misspelt one would leave its default silently), a key given
+twice (JSON would keep the last silently), and a value outside its physical range
 (limits that would certify singular poses, a body without mass or inertia).
 """
 
@@ -28,14 +40,20 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from rprs.files import write_text
-from rprs.jsonout import dumps, loads_strict
+from rprs.util.files import write_text
+from rprs.util.jsonout import dumps, loads_strict
 
-from .params import INERTIA_FIELDS, Geometry, Inertia, ParameterError, ReachLimits
+from .params import ParameterError
+from .robot import Robot, get, robot_of, robots
 
-FORMAT = "rprs-design/1"
-FIELDS = ("format", "geometry", "limits", "inertia", "certified_for", "certificate", "provenance")
+FORMAT = "rprs-design/2"
+FORMAT_V1 = "rprs-design/1"  # read as a 3-RPRS design; never written
+READS = (FORMAT, FORMAT_V1)
+FIELDS = ("format", "robot", "geometry", "limits", "inertia", "certified_for", "certificate", "provenance")
+FIELDS_V1 = tuple(f for f in FIELDS if f != "robot")
+V1_ROBOT = "rprs"
 
 
 class DesignFileError(ValueError):
@@ -44,22 +62,51 @@ class DesignFileError(ValueError):
 
 @dataclass(frozen=True)
 class DesignFile:
-    """A design with what it was certified for, its certificate and where it came from."""
+    """A design with what it was certified for, its certificate and where it came from.
 
-    geometry: Geometry
-    limits: ReachLimits = ReachLimits()
-    inertia: Inertia | None = None
+    Parameters
+    ----------
+    geometry : a robot's geometry (``params.Geometry``, ``StewartGeometry``, ...); it names the robot
+    limits : that robot's reach limits; None takes its defaults (SPEC's)
+    inertia : that robot's inertias, or None for its defaults (the 3-RPRS's Table 2)
+    certified_for : the task's ``describe()`` (and the effort bounds), or None
+    certificate : the certificate's ``as_dict()``, or None
+    provenance : who made it, and how (``provenance()``)
+    """
+
+    geometry: Any
+    limits: Any = None
+    inertia: Any = None
     certified_for: dict | None = None
     certificate: dict | None = None
     provenance: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        rob = self.robot
+        if not isinstance(self.geometry, rob.geometry):
+            raise ValueError(
+                f"a design file holds one design: a {rob.geometry.__name__}, got {type(self.geometry).__name__}"
+            )
+        if self.limits is None:
+            object.__setattr__(self, "limits", rob.limits())
+        for what, value, cls in (("limits", self.limits, rob.limits), ("inertia", self.inertia, rob.inertia)):
+            if value is not None and not isinstance(value, cls):
+                raise ValueError(
+                    f"design file: {what} of type {type(value).__name__} are not the {rob.title}'s ({cls.__name__})"
+                )
+
+    @property
+    def robot(self) -> Robot:
+        """The robot the design belongs to (its geometry names it)."""
+        return robot_of(self.geometry)
+
     def as_dict(self) -> dict:
-        g = self.geometry
         return {
             "format": FORMAT,
-            "geometry": {"r": g.r, "l": g.l, "d_max": g.d_max, "delta": g.delta, "psi": list(g.psi), "R": g.R},
-            "limits": self.limits.as_dict(),
-            "inertia": None if self.inertia is None else self.inertia.as_dict(),
+            "robot": self.robot.name,
+            "geometry": _fields_of(self.geometry),
+            "limits": _fields_of(self.limits),
+            "inertia": None if self.inertia is None else _fields_of(self.inertia),
             "certified_for": self.certified_for,
             "certificate": self.certificate,
             "provenance": self.provenance,
@@ -95,51 +142,19 @@ class DesignFile:
     def from_dict(d, where: str = "design file") -> DesignFile:
         if not isinstance(d, dict):
             raise DesignFileError(f"{where}: expected a JSON object at the top")
+        reads = " or ".join(repr(f) for f in READS)
         if "format" not in d:
-            raise DesignFileError(f"{where}: field 'format' is missing; this toolkit reads {FORMAT!r}")
+            raise DesignFileError(f"{where}: field 'format' is missing; this toolkit reads {reads}")
         fmt = d["format"]
-        if fmt != FORMAT:
-            raise DesignFileError(f"{where}: field 'format' is {fmt!r}; this toolkit reads {FORMAT!r}")
-        _refuse_unknown(d, FIELDS, where)
-        g = _section(d, "geometry", where, required=True, fields=("r", "l", "d_max", "delta", "psi", "R"))
-        geometry = _build(
-            Geometry,
-            where,
-            "geometry",
-            {
-                "r": _number(g, "r", where, "geometry"),
-                "l": _number(g, "l", where, "geometry"),
-                "d_max": _number(g, "d_max", where, "geometry"),
-                "delta": _number(g, "delta", where, "geometry", default=0.0),
-                "psi": _psi(g, where),
-                "R": _number(g, "R", where, "geometry", default=None),
-            },
-        )
-        lim = _section(d, "limits", where, required=False, fields=[f.name for f in dataclasses.fields(ReachLimits)])
-        limits = (
-            ReachLimits()
-            if lim is None
-            else _build(
-                ReachLimits,
-                where,
-                "limits",
-                {
-                    f.name: _number(lim, f.name, where, "limits", default=f.default)
-                    for f in dataclasses.fields(ReachLimits)
-                },
-            )
-        )
-        ine = _section(d, "inertia", where, required=False, fields=INERTIA_FIELDS)
-        inertia = (
-            None
-            if ine is None
-            else _build(
-                Inertia,
-                where,
-                "inertia",
-                {k: _number(ine, k, where, "inertia", default=getattr(Inertia(), k)) for k in INERTIA_FIELDS},
-            )
-        )
+        if fmt not in READS:
+            raise DesignFileError(f"{where}: field 'format' is {fmt!r}; this toolkit reads {reads}")
+        _refuse_unknown(d, FIELDS if fmt == FORMAT else FIELDS_V1, where)
+        rob = get(V1_ROBOT) if fmt == FORMAT_V1 else _robot(d, where)
+        geometry = _build(rob.geometry, where, "geometry", _section(d, "geometry", where, rob.geometry, required=True))
+        lim = _section(d, "limits", where, rob.limits, required=False)
+        limits = rob.limits() if lim is None else _build(rob.limits, where, "limits", lim)
+        ine = _section(d, "inertia", where, rob.inertia, required=False)
+        inertia = None if ine is None else _build(rob.inertia, where, "inertia", ine)
         extras = {}
         for key in ("certified_for", "certificate", "provenance"):
             v = d.get(key)
@@ -155,10 +170,10 @@ def provenance(method: str, seed, evaluations) -> dict:
     """Who made a design, and how: the toolkit's version, the method, its seed and evaluations, and when."""
     import datetime
 
-    from rprs import __version__
+    from rprs.util import version
 
     return {
-        "toolkit": f"rprs {__version__}",
+        "toolkit": f"rprs {version()}",
         "method": method,
         "seed": seed,
         "evaluations": evaluations,
@@ -166,7 +181,29 @@ def provenance(method: str, seed, evaluations) -> dict:
     }
 
 
-def _section(d, key, where, required, fields):
+def _robot(d: dict, where: str) -> Robot:
+    """The robot a rprs-design/2 file names (field "robot")."""
+    known = ", ".join(robots())
+    if "robot" not in d:
+        raise DesignFileError(f"{where}: field 'robot' is missing; a {FORMAT} file names its robot ({known})")
+    name = d["robot"]
+    if not isinstance(name, str) or name not in robots():
+        shown = repr(name) if len(repr(name)) <= 60 else f"{type(name).__name__} {repr(name)[:40]}..."
+        raise DesignFileError(f"{where}: field 'robot' is {shown}; this toolkit knows the robots {known}")
+    return get(name)
+
+
+def _fields_of(obj) -> dict:
+    """A dataclass as a JSON object, field by field (tuples as lists)."""
+    out = {}
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        out[f.name] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def _section(d, key, where, cls, required: bool) -> dict | None:
+    """The values of section ``key`` for the dataclass ``cls``, each read by ``_value``; None when null or absent."""
     v = d.get(key)
     if v is None:
         if required:
@@ -174,8 +211,33 @@ def _section(d, key, where, required, fields):
         return None
     if not isinstance(v, dict):
         raise DesignFileError(f"{where}: field {key!r} must be an object")
-    _refuse_unknown(v, fields, where, key)
-    return v
+    fields = [f for f in dataclasses.fields(cls) if f.init]
+    _refuse_unknown(v, [f.name for f in fields], where, key)
+    return {f.name: _value(v, f, where, key) for f in fields}
+
+
+def _default(f: dataclasses.Field):
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return _MISSING
+
+
+def _value(section: dict, f: dataclasses.Field, where: str, parent: str):
+    """One field: a finite number, or (where its default is a tuple) a list of that many, or null where its
+    default is None; its default where left out, and a DesignFileError naming it where it has none."""
+    default = _default(f)
+    if isinstance(default, tuple):
+        v = section.get(f.name, _MISSING)
+        if v is _MISSING:
+            return default
+        n = len(default)
+        values = [_finite(x, f"{parent}.{f.name}", where) for x in v] if isinstance(v, list) and len(v) == n else None
+        if values is None or None in values:
+            raise DesignFileError(f"{where}: field '{parent}.{f.name}' must be a list of {n} finite numbers")
+        return tuple(values)
+    return _number(section, f.name, where, parent, default=default)
 
 
 def _refuse_unknown(section: dict, fields, where: str, parent: str | None = None) -> None:
@@ -231,16 +293,6 @@ def _number(section, key, where, parent, default=_MISSING):
     return x
 
 
-def _psi(g, where):
-    v = g.get("psi", _MISSING)
-    if v is _MISSING:
-        return Geometry.__dataclass_fields__["psi"].default
-    angles = [_finite(x, "geometry.psi", where) for x in v] if isinstance(v, list) and len(v) == 3 else None
-    if angles is None or None in angles:
-        raise DesignFileError(f"{where}: field 'geometry.psi' must be a list of three finite angles in rad")
-    return tuple(angles)
-
-
 def _build(cls, where, parent, values):
     try:
         return cls(**values)
@@ -250,4 +302,4 @@ def _build(cls, where, parent, values):
         raise DesignFileError(f"{where}: field '{parent}': {e}") from None
 
 
-__all__ = ["DesignFile", "DesignFileError", "FORMAT", "provenance"]
+__all__ = ["DesignFile", "DesignFileError", "FORMAT", "FORMAT_V1", "READS", "provenance"]

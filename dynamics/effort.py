@@ -1,13 +1,15 @@
-"""Actuator efforts along a task: rho(t) = J^-T (M mu_ddot + C mu_dot + g) of the nominal plant.
+"""Actuator efforts along a task: rho(t) = J^-T (M mu_ddot + C mu_dot + g) of the nominal plant, any robot.
 
-SPEC section 7: the nominal plant has Table 2's inertias, no payload and no friction
-unless asked, and the efforts are taken at the control period Ts from the path's
-analytic derivatives. The peak rotary effort is the largest |rho_theta_i| over time and
-legs (N m), the peak prismatic effort the largest |rho_d_i| (N).
+SPEC section 7: the nominal plant has the robot's default inertias (Table 2 for the
+3-RPRS), no payload and no friction unless asked, and the efforts are taken at the control
+period Ts from the path's analytic derivatives. The peak torque is the largest |rho_i| over
+time and the robot's revolute joints (N m), the peak force the largest over its prismatic
+joints (N); a robot without joints of a kind (the 6-UPS has no revolute joint) has no such peak.
 
-``efforts`` evaluates the compiled inverse dynamics as one mapped call over designs x
-samples (the geometry is an input of the compiled model), cut into blocks of samples
-only to bound memory: there is no loop over designs.
+``efforts`` evaluates the robot's compiled inverse dynamics (``equations.library``, the
+robot's default formulation, its design's layout) as one mapped call over designs x
+samples (the geometry is an input of the compiled model), cut into blocks of samples only
+to bound memory: there is no loop over designs.
 """
 
 from __future__ import annotations
@@ -19,15 +21,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rprs.runtime import memo
+from rprs.util.runtime import memo
 
-from .params import TABLE2, Friction, Geometry, GeometryBatch, Inertia
+from .params import TS, Friction
 from .paths import check_times
+from .robot import get, robot_of
 
 if TYPE_CHECKING:
     from .paths import ReferencePath
 
-TS = 1e-3  # s, the control period at which SPEC takes the efforts
 BLOCK = 1 << 16  # columns (designs x samples) per mapped call
 CHUNK = 1 << 16  # samples of a pose trajectory held at once (pose_chunks): memory bounded, whatever its length
 MAX_SAMPLES = 10**10  # control periods of a task at most, as for a simulation (rprs simulate)
@@ -166,15 +168,34 @@ def pose_chunks(table: np.ndarray, Ts: float = TS, chunk: int = CHUNK) -> Iterat
 
 @dataclass
 class Efforts:
-    """Joint efforts of D designs along a task: per joint (rotary N m x 3, prismatic N x 3).
+    """Joint efforts of D designs along a task: per joint of the robot, in its order (N m for a revolute
+    joint, N for a prismatic one; the 3-RPRS's theta_1..3 then d_1..3).
 
-    peak, peak_time, rms are (D, 6); rho is (D, N, 6) when kept.
+    peak, peak_time, rms are (D, 6); rho is (D, N, 6) when kept; ``robot`` names the robot.
     """
 
     peak: np.ndarray
     peak_time: np.ndarray
     rms: np.ndarray
     rho: np.ndarray | None = None
+    robot: str = "rprs"
+
+    def joints_of(self, kind: str) -> list[int]:
+        """The columns of the robot's joints of a kind ("revolute" or "prismatic")."""
+        return [i for i, k in enumerate(get(self.robot).kinds) if k == kind]
+
+    def has(self, kind: str) -> bool:
+        return bool(self.joints_of(kind))
+
+    def _peak_of(self, kind: str, what: str) -> np.ndarray:
+        cols = self.joints_of(kind)
+        if not cols:
+            rob = get(self.robot)
+            raise ValueError(
+                f"the {rob.title} has no {kind} joint, so no peak {what}: its joints are "
+                f"{', '.join(j.name for j in rob.joints)} ({', '.join(sorted(set(rob.kinds)))})"
+            )
+        return self.peak[:, cols].max(axis=1)
 
     @property
     def series(self) -> np.ndarray:
@@ -185,13 +206,19 @@ class Efforts:
 
     @property
     def peak_torque(self) -> np.ndarray:
-        """The SPEC's peak rotary effort per design, N m: max over time and legs of |rho_theta_i|."""
-        return self.peak[:, :3].max(axis=1)
+        """The SPEC's peak rotary effort per design, N m: max over time and revolute joints of |rho_i|.
+
+        ValueError for a robot with no revolute joint (the 6-UPS).
+        """
+        return self._peak_of("revolute", "torque")
 
     @property
     def peak_force(self) -> np.ndarray:
-        """The SPEC's peak prismatic effort per design, N: max over time and legs of |rho_d_i|."""
-        return self.peak[:, 3:].max(axis=1)
+        """The SPEC's peak prismatic effort per design, N: max over time and prismatic joints of |rho_i|.
+
+        ValueError for a robot with no prismatic joint.
+        """
+        return self._peak_of("prismatic", "force")
 
     @staticmethod
     def merge(parts: list[Efforts], counts) -> Efforts:
@@ -206,20 +233,30 @@ class Efforts:
             np.take_along_axis(np.stack([e.peak_time for e in parts]), k, axis=0)[0],
             np.sqrt(ms),
             rho,
+            parts[0].robot,
         )
 
 
-@memo
-def _mapped(n: int, compiled: bool):
+def effort_library(robot: str = "rprs", layout=None, compiled: bool = True):
+    """The compiled library a robot's efforts come from: its default formulation, for designs of this
+    layout (the robot's default layout when None)."""
     from .equations import library
 
-    return library(compiled=compiled).functions["inverse_dynamics"].map(n)
+    rob = get(robot)
+    if layout is None:
+        layout = rob.geometry(**{v.name: v.high for v in rob.variables}).layout
+    return library(None, tuple(layout), compiled, rob.name)
+
+
+@memo
+def _mapped(n: int, compiled: bool, robot: str = "rprs", layout=None):
+    return effort_library(robot, layout, compiled).functions["inverse_dynamics"].map(n)
 
 
 def efforts(
     samples: TaskSamples,
     designs,
-    inertia: Inertia = TABLE2,
+    inertia=None,
     payload: float = 0.0,
     friction: Friction | None = None,
     keep: bool = False,
@@ -229,21 +266,21 @@ def efforts(
 
     Parameters
     ----------
-    designs : a Geometry or a GeometryBatch
-    inertia, payload : the nominal plant (Table 2, no payload by default)
+    designs : a geometry or a batch of geometries of any robot (``robot_of``)
+    inertia, payload : the nominal plant (the robot's default inertia, Table 2 for the 3-RPRS;
+        no payload by default)
     friction : None for none (SPEC's default), or a Friction
     keep : keep the whole rho (D, N, 6), else only peaks and RMS
     """
-    batch = designs if isinstance(designs, GeometryBatch) else GeometryBatch.of([designs])
-    if isinstance(designs, Geometry) and designs.R is not None:
-        geos = designs.vector()[None]
-    else:
-        geos = batch.vectors()
+    rob = robot_of(designs)
+    # One design gives its own vector (a 3-RPRS slider radius R of its own included); a batch its vectors.
+    geos = designs.vectors() if hasattr(designs, "vectors") else designs.vector()[None]
+    inertia = rob.inertia() if inertia is None else inertia
     D, N = len(geos), len(samples)
     p = inertia.with_payload(payload).vector()
     fr = (friction or Friction.off()).vector()
     per = max(1, BLOCK // D)  # samples per call
-    F = _mapped(D * min(per, N), compiled)
+    F = _mapped(D * min(per, N), compiled, rob.name, tuple(designs.layout))
     peak, peak_t = np.zeros((D, 6)), np.zeros((D, 6))
     sq = np.zeros((D, 6))
     rho_all = np.empty((D, N, 6)) if keep else None
@@ -254,7 +291,7 @@ def efforts(
         block = [np.zeros((6, cols)) for _ in range(3)]
         for k, x in enumerate((samples.mu, samples.dmu, samples.ddmu)):
             block[k][:, : D * m] = np.tile(x[a:b].T, (1, D))
-        G = np.zeros((5, cols))
+        G = np.zeros((rob.n_geo, cols))
         G[:, : D * m] = np.repeat(geos.T, m, axis=1)
         if D * m < cols:  # padding columns: any valid design and pose
             G[:, D * m :] = geos[0][:, None]
@@ -271,13 +308,14 @@ def efforts(
         sq += np.sum(rho * rho, axis=1)
         if rho_all is not None:  # keep
             rho_all[:, a:b] = rho
-    return Efforts(peak, peak_t, np.sqrt(sq / N), rho_all)
+    return Efforts(peak, peak_t, np.sqrt(sq / N), rho_all, rob.name)
 
 
 __all__ = [
     "TaskSamples",
     "Efforts",
     "efforts",
+    "effort_library",
     "path_chunks",
     "pose_chunks",
     "check_pose_table",

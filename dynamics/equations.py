@@ -34,7 +34,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from rprs.runtime import memo
+from rprs.util.runtime import memo
 
 from . import codegen
 from .params import GEOMETRY_FIELDS, INERTIA_FIELDS, PSI, Friction, G, Inertia
@@ -194,7 +194,7 @@ class Library:
         self.functions = dict(self.symbolic)
         self.compiled = False
         if compiled:
-            prefix = "rprs_model" if rob.name == "rprs" else f"rprs_{rob.name}_model"
+            prefix = f"{rob.library_prefix}_model"
             lib = codegen.compile_library(
                 list(self.symbolic.values()), f"{prefix}_{self.formulation.replace('-', '_')}"
             )

@@ -12,9 +12,10 @@ from typing import ClassVar
 
 import numpy as np
 
-from rprs.runtime import warn_once
+from rprs.util.runtime import warn_once
 
 G = 9.81  # m/s^2, along -z
+TS = 1e-3  # s, the control period (SPEC section 5), at which the efforts are taken too
 
 # Angular positions of the spherical joints on the platform, rad (SPEC section 1).
 PSI = (0.0, 2 * math.pi / 3, 4 * math.pi / 3)
@@ -131,13 +132,6 @@ class Geometry:
     def size(self) -> float:
         """r + l + d_max, m: the objective of the paper's sizing (eq. 32)."""
         return self.r + self.l + self.d_max
-
-    @staticmethod
-    def load(path) -> Geometry:
-        """The geometry of a design file (see ``rprs.dynamics.designfile``)."""
-        from .designfile import DesignFile
-
-        return DesignFile.load(path).geometry
 
 
 @dataclass(frozen=True)
@@ -301,6 +295,12 @@ class BodyParameters:
         return dataclasses.asdict(self)  # type: ignore[call-overload]
 
     @property
+    def valid_platform_inertia(self) -> tuple[float, float, float]:
+        """The platform inertia where MuJoCo's compiler accepts it: each diagonal entry at most the others' sum."""
+        a, b, c = self.I_px, self.I_py, self.I_pz
+        return min(a, b + c), min(b, a + c), min(c, a + b)
+
+    @property
     def is_rigid_body_platform(self) -> bool:
         """Whether diag(I_px, I_py, I_pz) meets the triangle inequality of a real rigid body."""
         a, b, c = self.I_px, self.I_py, self.I_pz
@@ -436,6 +436,7 @@ def workspace(name: str) -> Box:
 
 __all__ = [
     "G",
+    "TS",
     "PSI",
     "MAX_LENGTH",
     "MAX_PAYLOAD",

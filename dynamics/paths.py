@@ -191,33 +191,58 @@ class Sampled:
         return Sampled(m, np.zeros_like(m), np.zeros_like(m), Ts, "constant")
 
 
-def path(name: str, omega: float = 0.1, orientation_scale: float = 1.0, duration: float | None = None) -> ReferencePath:
-    """The named path of SPEC section 6, or the trajectory of a file (``trajectory.read_trajectory``).
+@dataclass(frozen=True)
+class Shifted:
+    """A path moved up by ``dz`` (m): the same motion, orientation and timing, every pose dz higher.
 
-    omega (rad/s) and the orientation scale shape the circle only; ``duration`` (s) sets the
-    circle's or the polygon's. Any name other than circle and polygon is a trajectory file's.
+    SPEC section 10 runs section 6's circle and polygon 0.30 m higher for the 6-UPS, whose
+    platform sits above its base rather than level with its sliders. ``describe()`` is the
+    path's own with ``shift_z``; its other attributes (``omega``, ``orientation_scale``,
+    ``knots``, ...) are the path's.
     """
-    if name == "circle":
-        return Circle(omega, orientation_scale) if duration is None else Circle(omega, orientation_scale, duration)
-    if name == "polygon":
-        return Polygon() if duration is None else Polygon(duration)
-    if name.endswith((".csv", ".parquet", ".pq")) or "/" in name:
-        from .trajectory import read_trajectory
 
-        return read_trajectory(name)
-    raise ValueError(f"unknown path {name!r}; choose circle or polygon, or give a trajectory file (.csv)")
+    path: ReferencePath
+    dz: float
+
+    def __post_init__(self):
+        if not (isinstance(self.dz, (int, float)) and math.isfinite(self.dz) and abs(self.dz) <= 10.0):
+            raise ValueError(f"a path is shifted by a finite height of at most 10 m, got {self.dz!r}")
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    @property
+    def duration(self) -> float:
+        return self.path.duration
+
+    def __call__(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        mu, dmu, ddmu = self.path(t)
+        return self._up(mu), dmu, ddmu
+
+    def at(self, t, side: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(mu, dmu, ddmu) at t with the one-sided limits of the path's ``at`` (its own call where it has none)."""
+        at = getattr(self.path, "at", None)
+        mu, dmu, ddmu = self.path(t) if at is None else at(t, side)
+        return self._up(mu), dmu, ddmu
+
+    def _up(self, mu):
+        mu = np.array(mu, dtype=float)
+        mu[..., 2] += self.dz
+        return mu
+
+    def __getattr__(self, name):
+        if name.startswith("_") or name in ("path", "dz"):
+            raise AttributeError(name)
+        return getattr(self.path, name)
+
+    def describe(self) -> dict:
+        return {**self.path.describe(), "shift_z": float(self.dz)}
 
 
-def from_description(d: dict) -> Circle | Polygon:
-    """The path a design file's ``certified_for`` names (circle or polygon)."""
-    kind = d.get("path")
-    if kind == "circle":
-        return Circle(
-            float(d.get("omega", 0.1)), float(d.get("orientation_scale", 1.0)), float(d.get("duration", 100.0))
-        )
-    if kind == "polygon":
-        return Polygon(float(d.get("duration", 120.0)))
-    raise ValueError(f"path {kind!r} cannot be rebuilt from its description; only circle and polygon can")
+def shifted(path: ReferencePath, dz: float) -> ReferencePath:
+    """The path moved up by dz (m); the path itself for dz = 0 (so a 3-RPRS task stays as it was)."""
+    return path if dz == 0 else Shifted(path, float(dz))
 
 
 def read_table(path, columns, optional=()) -> np.ndarray:
@@ -236,7 +261,7 @@ def read_table(path, columns, optional=()) -> np.ndarray:
     header = header_row(path)
     if all(_is_number(x) for x in header if x):
         raise ValueError(f"{path}: the first row is not a header; start the file with one naming the columns {want}")
-    _check_repeats(path, header)
+    check_repeats(path, header)
     missing = [x for x in columns if x not in header]
     if missing:
         raise ValueError(f"{path}: the header lacks column(s) {', '.join(missing)} (need {want})")
@@ -275,7 +300,7 @@ def header_row(path) -> list[str]:
     raise ValueError(f"{path}: no rows (the file is empty)")
 
 
-def _check_repeats(path, header, what="the header names column") -> None:
+def check_repeats(path, header, what="the header names column") -> None:
     """ValueError if a (non-empty) name appears more than once in ``header``: one pass, a dict of positions."""
     where: dict[str, list[int]] = {}
     for k, x in enumerate(header):
@@ -402,11 +427,11 @@ def write_table(path, columns, data) -> Path:
     """Write a CSV file: a header row naming ``columns``, then ``data`` (N, len(columns)), atomically.
 
     What ``read_table`` reads back bit for bit (``numtext.format_rows``: 16 or 17 digits, NaN as
-    an empty cell). The file appears whole or not at all (``rprs.files.staged``). Returns the path.
+    an empty cell). The file appears whole or not at all (``rprs.util.files.staged``). Returns the path.
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    from rprs.files import staged
+    from rprs.util.files import staged
 
     from .numtext import format_rows
 
@@ -442,8 +467,8 @@ __all__ = [
     "Circle",
     "Polygon",
     "Sampled",
-    "path",
-    "from_description",
+    "Shifted",
+    "shifted",
     "read_poses",
     "read_table",
     "write_table",

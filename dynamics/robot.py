@@ -46,10 +46,15 @@ class Joint:
 
     name: str
     kind: str  # "revolute" (effort in N m, rate in rad/s) or "prismatic" (N, m/s)
+    short: str = ""  # its column in joint logs and effort tables (default: the name)
 
     def __post_init__(self):
         if self.kind not in ("revolute", "prismatic"):
             raise ValueError(f"joint {self.name}: kind must be 'revolute' or 'prismatic', got {self.kind!r}")
+
+    @property
+    def column(self) -> str:
+        return self.short or self.name
 
     @property
     def effort_unit(self) -> str:
@@ -116,6 +121,13 @@ class Robot:
     workspaces: ClassVar[dict[str, Any]] = {}
     formulations: ClassVar[tuple[str, ...]] = ("lagrange", "newton-euler")
     default_formulation: ClassVar[str] = "lagrange"
+    default_design: ClassVar[str] = ""  # the named design a command takes without --design ("" = the first)
+    bounds_source: ClassVar[str] = ""  # where the variables' default bounds come from ("eq. 32")
+    path_shift_z: ClassVar[float] = 0.0  # m that SPEC's circle and polygon are raised by for this robot
+    fk_modes: ClassVar[bool] = False  # fk offers every assembly mode (fk_all, a mode to follow)
+    task_sized: ClassVar[bool] = False  # sizing for a task sets task_variables from it by default
+    # Each limit's unit ("rad", "m" or "" for s): margins in rad are shown in deg.
+    limit_units: ClassVar[dict[str, str]] = {}
 
     # ------------------------------------------------------------------ sizes of the compiled model's inputs
 
@@ -128,6 +140,11 @@ class Robot:
     def n_p(self) -> int:
         """Length of the inertia vector ``inertia.vector()``."""
         return len(self.inertia.FIELDS)
+
+    @property
+    def library_prefix(self) -> str:
+        """How the names of this robot's compiled libraries begin ("rprs_ups" for "rprs_ups_model_lagrange")."""
+        return f"rprs_{self.name}"
 
     @property
     def kinds(self) -> tuple[str, ...]:
@@ -234,6 +251,10 @@ class Robot:
         """The pose the robot rests at and its models are laid out at, (6,)."""
         raise NotImplementedError
 
+    def workspace_orientations(self, name: str) -> np.ndarray | None:
+        """The orientations (rows of [alpha, beta, gamma], rad) a named workspace is held at, or None (level)."""
+        return None
+
     # ------------------------------------------------------------------ certification and sizing
 
     def exact_box_margins(self, geom, box, angles, limits=None) -> dict:
@@ -287,10 +308,15 @@ class Robot:
         """
         raise NotImplementedError
 
-    def mjcf(self, geom, inertia, timestep: float = 1e-3) -> str:
+    def mjcf(self, geom, inertia, timestep: float = 1e-3, **options) -> str:
         """The MJCF model of a design: each leg's actuated joint named as in ``joints``, the platform a
-        free body named "platform", each leg closed by an equality constraint."""
+        free body named "platform", each leg closed by an equality constraint. ``options`` are the
+        robot's own (e.g. ``axial``, the leg parts' axial inertia MuJoCo needs positive, kg m^2)."""
         raise NotImplementedError
+
+    def mjcf_notes(self, geom, inertia) -> list[str]:
+        """What the MJCF file of a design changes from the model, one line each (for its comment)."""
+        return []
 
     def set_pose(self, model, data, geom, mu, dmu=None) -> None:
         """Assemble the MuJoCo model at mu (and rates dmu), then ``mj_forward``."""
@@ -313,7 +339,7 @@ def robots() -> dict[str, Robot]:
 def _found() -> tuple[tuple[str, Robot], ...]:
     global _cache
     if _cache is None:
-        from rprs.dynamics import robots as pkg
+        pkg = importlib.import_module("rprs.dynamics.robots")  # the package, not rprs.dynamics.robots()
 
         found = []
         for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda i: i.name):

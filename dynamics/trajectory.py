@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from .effort import TS
-from .paths import DEG, POSE_COLUMNS, _check_repeats, header_row, read_table, write_table
+from .params import TS
+from .paths import DEG, POSE_COLUMNS, Circle, Polygon, ReferencePath, check_repeats, header_row, read_table, write_table
 
 CONTROL_PERIOD = TS  # s, the controllers' sample period
 MIN_SPAN = 2 * CONTROL_PERIOD  # s, the shortest trajectory a closed loop can follow
@@ -175,7 +175,7 @@ def _sha256(path) -> str:
     return h.hexdigest()
 
 
-def _require_pyarrow(path) -> None:
+def require_pyarrow(path) -> None:
     try:
         import pyarrow  # noqa: F401
     except ImportError:
@@ -235,7 +235,7 @@ def _read_csv(path) -> tuple[np.ndarray, list[str]]:
 
 
 def _read_parquet(path) -> tuple[np.ndarray, list[str]]:
-    _require_pyarrow(path)
+    require_pyarrow(path)
     import pyarrow as pa
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
@@ -245,7 +245,7 @@ def _read_parquet(path) -> tuple[np.ndarray, list[str]]:
     except Exception as e:  # pyarrow raises its own error types for a file that is not Parquet
         raise ValueError(f"{path}: not a readable Parquet file ({str(e).splitlines()[0]})") from None
     header = [str(x).strip().upper() for x in table.column_names]
-    _check_repeats(path, header, "the file has column")
+    check_repeats(path, header, "the file has column")
     want = (TIME_COLUMN,) + POSE_COLUMNS
     missing = [c for c in want if c not in header]
     if missing:
@@ -350,9 +350,9 @@ def write_trajectory(path, traj_or_t, mu=None, dmu=None, ddmu=None) -> Path:
     if path.suffix.lower() in (".parquet", ".pq"):
         import pandas as pd
 
-        from rprs.files import atomic_write
+        from rprs.util.files import atomic_write
 
-        _require_pyarrow(path)
+        require_pyarrow(path)
         frame = pd.DataFrame(data, columns=columns)
         return atomic_write(path, lambda tmp: frame.to_parquet(tmp, index=False))
     return write_table(path, columns, data)  # the CSV writer of every table: read back bit for bit
@@ -364,4 +364,21 @@ def _shown(column: str) -> str:
     return "t" if column == TIME_COLUMN else "d" * (len(column) - len(stem)) + stem
 
 
-__all__ = ["Trajectory", "read_trajectory", "write_trajectory", "CONTROL_PERIOD", "MIN_SPAN"]
+def path_named(
+    name: str, omega: float = 0.1, orientation_scale: float = 1.0, duration: float | None = None
+) -> ReferencePath:
+    """The named path of SPEC section 6, or the trajectory of a file (``trajectory.read_trajectory``).
+
+    omega (rad/s) and the orientation scale shape the circle only; ``duration`` (s) sets the
+    circle's or the polygon's. Any name other than circle and polygon is a trajectory file's.
+    """
+    if name == "circle":
+        return Circle(omega, orientation_scale) if duration is None else Circle(omega, orientation_scale, duration)
+    if name == "polygon":
+        return Polygon() if duration is None else Polygon(duration)
+    if name.endswith((".csv", ".parquet", ".pq")) or "/" in name:
+        return read_trajectory(name)
+    raise ValueError(f"unknown path {name!r}; choose circle or polygon, or give a trajectory file (.csv)")
+
+
+__all__ = ["path_named", "Trajectory", "read_trajectory", "write_trajectory", "CONTROL_PERIOD", "MIN_SPAN"]

@@ -4,7 +4,7 @@ Importing this package first makes Ctrl-C and SIGTERM end a study cleanly (exit 
 one line, no half-written file), even while its modules are still being imported.
 """
 
-from rprs.runtime import exit_on_interrupt_hook, install_interrupt_handlers, one_line_warnings
+from rprs.util.runtime import exit_on_interrupt_hook, install_interrupt_handlers, one_line_warnings
 
 install_interrupt_handlers()
 exit_on_interrupt_hook()

@@ -2,7 +2,7 @@
 
 A study run from its command line (``run_study``) never replaces an earlier result unless
 it succeeds: while it runs, each file it writes (``write_text``, ``save_figure``) goes
-beside its name, under ``rprs.files.incomplete_name`` (``sensitivity.incomplete.csv``),
+beside its name, under ``rprs.util.files.incomplete_name`` (``sensitivity.incomplete.csv``),
 and only a study that ends well renames them onto their names. One that fails or is
 interrupted leaves them there, says so, and leaves the earlier results as they were.
 Called as a function (``main(out_dir, budget)``), a study writes its files directly.
@@ -12,8 +12,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rprs import runtime
-from rprs.files import atomic_write, incomplete_name, put_in_place
+from rprs.util import runtime
+from rprs.util.files import atomic_write, incomplete_name, put_in_place
 
 __all__ = ["write_text", "save_figure", "markdown_table", "run_study", "fmt"]
 
@@ -95,8 +95,8 @@ def run_study(
     import argparse
     import sys
 
-    from rprs.runtime import EXIT_INTERRUPTED, is_interrupt
-    from rprs.runtime import interrupted as was_interrupted
+    from rprs.util.runtime import EXIT_INTERRUPTED, is_interrupt
+    from rprs.util.runtime import interrupted as was_interrupted
 
     ap = argparse.ArgumentParser(
         prog=f"python -m studies.{name}", description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -121,19 +121,19 @@ def run_study(
     if a.get("scheduler") and a.get("workers") is not None:
         ap.error("give --workers (a local process pool) or --scheduler (Dask), not both")
     if a.get("scheduler"):
-        from rprs.parallel import parse_scheduler
+        from rprs.util.parallel import parse_scheduler
 
         try:
             parse_scheduler(a["scheduler"])
         except ValueError as e:
             ap.error(str(e))
-    from rprs.files import check_writable_dir
+    from rprs.util.files import check_writable_dir
 
     try:
         check_writable_dir(out)
     except ValueError as e:
         ap.error(f"--out: {e}")
-    from rprs.parallel import SchedulerError
+    from rprs.util.parallel import SchedulerError
 
     global _pending
     stopped = False

@@ -22,7 +22,7 @@ from rprs.control import Disturbances, path, simulate
 from rprs.dynamics import kinematics as kin
 from rprs.dynamics.params import DESIGNS
 from rprs.dynamics.paths import ReferencePath
-from rprs.files import atomic_write
+from rprs.util.files import atomic_write
 
 from ._io import pyplot, run_study, save_figure
 

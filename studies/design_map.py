@@ -41,7 +41,7 @@ from rprs.design.objectives import EffortTerms
 from rprs.design.sizing import least_d_max
 from rprs.dynamics.params import ReachLimits
 from rprs.dynamics.paths import Circle
-from rprs.parallel import open_executor, workers_of
+from rprs.util.parallel import open_executor, workers_of
 
 from ._io import markdown_table, pyplot, run_study, save_figure, write_text
 

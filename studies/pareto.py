@@ -36,7 +36,7 @@ from rprs.design.pareto import ParetoResult, pareto
 from rprs.dynamics.effort import TaskSamples, efforts
 from rprs.dynamics.params import DESIGNS, Geometry, ReachLimits
 from rprs.dynamics.paths import Circle, Polygon
-from rprs.parallel import open_executor
+from rprs.util.parallel import open_executor
 
 from ._io import markdown_table, pyplot, run_study, save_figure, write_text
 

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from rprs.control import CONTROLLERS, Circle, Gains, RunSpec, run_batch
-from rprs.parallel import open_executor
+from rprs.util.parallel import open_executor
 
 from ._io import markdown_table, pyplot, run_study, save_figure, write_text
 

@@ -19,7 +19,7 @@ import pandas as pd
 from rprs.design import check_box, optimize
 from rprs.dynamics import kinematics as kin
 from rprs.dynamics.params import DESIGNS, PAPER_DESIGN_FOR, WORKSPACES, Geometry, ReachLimits
-from rprs.parallel import open_executor
+from rprs.util.parallel import open_executor
 
 from ._io import fmt, markdown_table, pyplot, run_study, save_figure, write_text
 

@@ -18,7 +18,7 @@ import pandas as pd
 
 from rprs.control import CONTROLLERS, Circle, Disturbances, Polygon, RunSpec, run_batch
 from rprs.dynamics.params import DESIGNS
-from rprs.parallel import open_executor
+from rprs.util.parallel import open_executor
 
 from ._io import markdown_table, run_study, write_text
 

@@ -36,7 +36,7 @@ from rprs.design.sizing import max_orientation_scale
 from rprs.dynamics import kinematics as kin
 from rprs.dynamics.params import DESIGNS, Geometry, ReachLimits
 from rprs.dynamics.paths import Circle, Polygon
-from rprs.parallel import open_executor
+from rprs.util.parallel import open_executor
 
 from . import table4 as table4_study
 from ._io import markdown_table, max_rel, pyplot, run_study, save_figure, write_text

@@ -59,3 +59,21 @@ def test_mujoco_runs_batch_like_any_other():
     (out,) = run_batch([spec], executor=SubmitOnly(), progress=False)
     direct = simulate(Polygon(), "pc", VP, plant="mujoco", disturbances=Disturbances.off(), duration=2.0)
     assert out.summary["plant"] == "mujoco" and _without_clock(out.summary) == _without_clock(direct.summary())
+
+
+def test_a_6ups_run_batches_with_its_own_design_variables_and_joint_kinds():
+    from rprs.dynamics.paths import Polygon, shifted
+    from rprs.dynamics.robot import get
+
+    ups = get("ups")
+    geom = ups.designs["spec-check"]
+    P = shifted(Polygon(), 0.30)
+    assert ups.check_pose(P(np.zeros(1))[0][0], geom).reachable
+    spec = RunSpec("pc", P, geom, disturbances=Disturbances.off(), duration=0.5)
+    (out,) = run_batch([spec], executor=SubmitOnly(), progress=False)
+    direct = simulate(P, "pc", geom, disturbances=Disturbances.off(), duration=0.5)
+    assert _without_clock(out.summary) == _without_clock(direct.summary())
+    row = out.row()
+    assert (row["R_b"], row["R_p"], row["L_min"], row["stroke"]) == (0.25, 0.15, 0.30, 0.20)
+    assert "r" not in row and row["peak_rho_rotary_Nm"] is None  # no revolute joint
+    assert row["peak_rho_prismatic_N"] == max(direct.peak_rho) > 0

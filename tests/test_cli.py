@@ -347,3 +347,199 @@ def test_a_numerical_blow_up_is_named_as_such():
     assert r.stop is not None and r.mu is not None
     assert not r.completed and "numerical blow-up" in r.stop.limit and "IK undefined" not in r.stop.limit
     assert np.all(np.isfinite(r.mu))
+
+
+# ----------------------------------------------------------------------------- --robot
+
+
+def _ups_file(tmp_path, name="ups.json", **fields):
+    from rprs.dynamics.designfile import DesignFile
+    from rprs.dynamics.robot import get
+
+    f = tmp_path / name
+    DesignFile(get("ups").designs["spec-check"], **fields).save(f)
+    return f
+
+
+def test_every_command_takes_the_robots_of_the_registry():
+    from rprs.cli import build_parser
+    from rprs.dynamics.robot import robots
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices
+    for cmd in COMMANDS:
+        robot = next(a for a in sub[cmd]._actions if a.dest == "robot")
+        assert list(robot.choices) == list(robots()), cmd
+        assert robot.default is None  # the design's robot, else the registry's default
+        assert all(r.title in robot.help for r in robots().values()), cmd
+    r = rprs("ik", "--robot", "hexapod", *POSE)
+    assert r.returncode == 2 and len(errors(r)) == 1 and "'rprs', 'ups'" in r.stderr
+
+
+@pytest.mark.parametrize(
+    "args, robot",
+    [
+        ([], "rprs"),  # the default robot, on its default design (paper-W3)
+        (["--robot", "rprs"], "rprs"),
+        (["--robot", "ups"], "ups"),  # on the 6-UPS's default design, spec-check
+        (["--design", "spec-check"], "ups"),  # a named design names its robot
+        (["--design", "vp"], "rprs"),
+        (["--robot", "ups", "--design", "spec-check"], "ups"),
+    ],
+)
+def test_the_robot_comes_from_the_design_or_from_robot(args, robot):
+    from rprs.cli import _common as c
+    from rprs.cli import build_parser
+
+    ns = build_parser().parse_args(["ik", "--pose", "0", "0", "0.35", "0", "0", "0", *args])
+    assert c.robot(ns).name == robot
+    assert c.geometry(ns).robot_name == robot
+    assert type(c.limits(ns)) is c.robot(ns).limits and type(c.inertia(ns)) is c.robot(ns).inertia
+
+
+def test_ik_of_the_6_ups_gives_spec_s_check_values():
+    # SPEC section 10's second check pose on spec-check: the six leg lengths and s.
+    deg = np.degrees([0.1, -0.05, 0.08])
+    r = rprs("ik", "--robot", "ups", "--pose", "0.02", "-0.01", "0.33", *map(str, deg), "--json")
+    assert r.returncode == 0, r.stderr
+    out = strict_json(r.stdout)
+    assert out["robot"] == "ups" and out["joints"] == ["L1", "L2", "L3", "L4", "L5", "L6"]
+    want = [0.3537136, 0.3787996, 0.3851710, 0.3777028, 0.3520695, 0.3750496]
+    assert out["q"] == pytest.approx(want, abs=1e-7) and out["s"] == pytest.approx(0.9724531, abs=1e-7)
+    text = rprs("ik", "--design", "spec-check", "--pose", "0", "0", "0.35", "0", "0", "0").stdout
+    assert text.splitlines()[0].startswith("L (m):") and text.count("0.387359") == 6
+
+
+def test_fk_of_the_6_ups_inverts_its_ik():
+    q = ["0.3537136", "0.3787996", "0.3851710", "0.3777028", "0.3520695", "0.3750496"]
+    out = strict_json(rprs("fk", "--robot", "ups", "--joints", *q, "--json").stdout)
+    assert out["pose"] == pytest.approx([0.02, -0.01, 0.33, 0.1, -0.05, 0.08], abs=2e-6)
+    assert out["residual"] < 1e-12
+    r = rprs("fk", "--robot", "ups", "--joints", *q, "--all")
+    assert r.returncode == 2 and "assembly modes" in r.stderr and len(errors(r)) == 1
+
+
+def test_a_robot_that_contradicts_the_design_is_refused_in_one_line(tmp_path):
+    ups = _ups_file(tmp_path)
+    from rprs.dynamics.designfile import DesignFile
+
+    rprs_file = tmp_path / "rprs.json"
+    DesignFile(W3_GEOMETRY()).save(rprs_file)
+    for args, says in (
+        (["--robot", "rprs", "--design", ups], "contradicts the design file"),
+        (["--robot", "ups", "--design", rprs_file], "contradicts the design file"),
+        (["--robot", "rprs", "--design", "spec-check"], "is a design of the 6-UPS"),
+        (["--robot", "ups", "--design", "paper-W3"], "is a design of the 3-RPRS"),
+        (["--robot", "ups", "--r", "0.1"], "--r is a design variable of the 3-RPRS"),
+        (["--design", ups, "--d-max", "0.5"], "--d-max is a design variable of the 3-RPRS"),
+        (["--stroke", "0.3"], "--stroke is a design variable of the 6-UPS"),
+    ):
+        r = rprs("ik", *POSE, *args)
+        assert r.returncode == 2, (args, r.stderr)
+        assert len(errors(r)) == 1 and says in r.stderr, (args, r.stderr)
+    # Agreeing, or left to the file, it runs: the file's robot, its variables changed by their flags.
+    for args in (["--design", ups], ["--robot", "ups", "--design", ups]):
+        out = strict_json(rprs("ik", "--pose", "0", "0", "0.35", "0", "0", "0", *args, "--json").stdout)
+        assert out["robot"] == "ups" and out["reachable"]
+    from rprs.dynamics.robot import get
+
+    mu = [0, 0, 0.35, 0, 0, 0]
+    out = strict_json(rprs("ik", "--pose", *map(str, mu), "--design", ups, "--R-p", "0.2", "--json").stdout)
+    wider = get("ups").designs["spec-check"].replace(R_p=0.2)
+    assert out["q"] == pytest.approx(get("ups").ik(np.array(mu, float), wider).q.tolist(), abs=1e-12)
+    assert out["q"][0] != pytest.approx(0.3873586, abs=1e-4)  # not spec-check's own
+
+
+def W3_GEOMETRY():
+    from rprs.dynamics.params import DESIGNS
+
+    return DESIGNS["paper-W3"]
+
+
+def test_workspaces_and_bounds_are_the_robots():
+    r = rprs("reach", "--robot", "ups", "--workspace", "W1")
+    assert r.returncode == 2 and len(errors(r)) == 1 and "W1 is the 3-RPRS's" in r.stderr and "S1" in r.stderr
+    r = rprs("reach", "--workspace", "S1")
+    assert r.returncode == 2 and "S1 is the 6-UPS" in r.stderr
+    r = rprs("optimize", "--workspace", "W1", "--stroke-bound", "0.5")
+    assert r.returncode == 2 and len(errors(r)) == 1 and "--stroke-bound bounds a variable of the 6-UPS" in r.stderr
+    r = rprs("optimize", "--robot", "ups", "--workspace", "S1", "--L-min-bound", "0.05")
+    assert r.returncode == 2 and "must exceed the lower one" in r.stderr
+    r = rprs("optimize", "--robot", "ups", "--workspace", "S1", "--shift-z", "0.1")
+    assert r.returncode == 2 and "--shift-z moves SPEC's circle and polygon" in r.stderr
+
+
+def test_spec_s_paths_are_raised_by_the_robots_shift(tmp_path):
+    from rprs.cli import _common as c
+    from rprs.cli import build_parser
+
+    def path(*args):
+        ns = build_parser().parse_args(["effort", "--path", "polygon", *args])
+        return c.reference_path(ns)
+
+    t = np.linspace(0, 120, 7)
+    base = path()(t)[0]
+    assert path().describe() == {"kind": "path", "path": "polygon", "duration": 120.0}  # the 3-RPRS's, as it was
+    ups = path("--robot", "ups")
+    assert ups.describe()["shift_z"] == 0.3
+    assert np.array_equal(ups(t)[0][:, :2], base[:, :2]) and ups(t)[0][:, 2] == pytest.approx(base[:, 2] + 0.3)
+    assert path("--robot", "ups", "--shift-z", "0.25")(t)[0][:, 2] == pytest.approx(base[:, 2] + 0.25)
+    assert path("--shift-z", "0.1").describe()["shift_z"] == 0.1
+
+
+# ----------------------------------------------------------------------------- simulate: certified for what?
+
+
+def _certified_vp(tmp_path, certified_for="polygon", name="vp.json"):
+    from rprs.design.task import PathTask
+    from rprs.dynamics.designfile import DesignFile
+    from rprs.dynamics.params import DESIGNS
+    from rprs.dynamics.paths import Polygon
+
+    f = tmp_path / name
+    cert = {"polygon": PathTask(Polygon()).describe(), None: None}[certified_for]
+    DesignFile(DESIGNS["vp"], certified_for=cert).save(f)
+    return f
+
+
+SHORT_RUN = ("--controller", "pc", "--duration", "0.05", "--no-noise")
+
+
+def test_simulate_warns_when_the_design_was_certified_for_another_task(tmp_path):
+    f = _certified_vp(tmp_path)
+    same = rprs("simulate", "--design", f, "--path", "polygon", *SHORT_RUN, "--json")
+    assert same.returncode == 0 and "certif" not in same.stderr, same.stderr
+    assert strict_json(same.stdout)["certified_for_check"]["matches"] is True
+    other = rprs("simulate", "--design", f, "--path", "circle", "--orientation-scale", "0.2", *SHORT_RUN, "--json")
+    assert other.returncode == 0, other.stderr  # warned, and run
+    warned = [x for x in other.stderr.splitlines() if ": warning:" in x and "certified" in x]
+    assert len(warned) == 1 and "the path polygon" in warned[0] and "the path circle" in warned[0]
+    out = strict_json(other.stdout)
+    assert out["completed"] and out["certified_for_check"]["matches"] is False
+    assert out["certified_for_check"]["running"]["path"] == "circle"
+    # The shift is part of the task: the polygon raised by 0.1 m is another task.
+    moved = rprs("simulate", "--design", f, "--path", "polygon", "--shift-z", "0.1", *SHORT_RUN)
+    assert "certified for" in moved.stderr and "shift_z 0.1 m" in moved.stderr
+
+
+def test_strict_refuses_a_design_not_certified_for_the_task_before_the_run(tmp_path):
+    f = _certified_vp(tmp_path)
+    r = rprs(
+        "simulate", "--design", f, "--path", "circle", "--orientation-scale", "0.2", *SHORT_RUN, "--strict", "--json"
+    )
+    assert r.returncode == 1 and len(errors(r)) == 1 and "certified for the path polygon" in r.stderr
+    out = strict_json(r.stdout)
+    assert out["ok"] is False and out["completed"] is False and "steps" not in out  # not run
+    assert rprs("simulate", "--design", f, "--path", "polygon", *SHORT_RUN, "--strict").returncode == 0
+
+
+def test_a_design_without_a_certificate_is_warned_of_and_strict_refuses_it(tmp_path):
+    f = _certified_vp(tmp_path, None)
+    r = rprs("simulate", "--design", f, "--path", "polygon", *SHORT_RUN)
+    assert r.returncode == 0 and "carries no certificate" in r.stderr and len(errors(r)) == 0
+    r = rprs("simulate", "--design", f, "--path", "polygon", *SHORT_RUN, "--strict")
+    assert r.returncode == 1 and "carries no certificate" in r.stderr and len(errors(r)) == 1
+    named = rprs("simulate", "--design", "vp", "--path", "polygon", *SHORT_RUN)
+    assert named.returncode == 0 and "certif" not in named.stderr
+    r = rprs("simulate", "--design", "vp", "--path", "polygon", *SHORT_RUN, "--strict")
+    assert r.returncode == 1 and "named design vp carries no certificate" in r.stderr

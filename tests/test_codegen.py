@@ -414,7 +414,7 @@ def test_an_interrupted_compile_leaves_no_compiler_running(tmp_path):
     pidfile, cc = tmp_path / "cc1.pid", tmp_path / "fake-cc"
     cc.write_text(FAKE_CC.format(pidfile=pidfile))
     cc.chmod(0o755)
-    script = "from rprs.runtime import install_interrupt_handlers\ninstall_interrupt_handlers()\n" + TINY
+    script = "from rprs.util.runtime import install_interrupt_handlers\ninstall_interrupt_handlers()\n" + TINY
     env = {**os.environ, "CC": str(cc), "RPRS_CACHE_DIR": str(tmp_path / "cache")}
     proc = subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     pid = None

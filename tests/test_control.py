@@ -211,3 +211,96 @@ def test_gains_select_the_controller():
         g.vector("pid")
     with pytest.raises(ValueError, match="non-negative"):
         Gains(K=-1)
+
+
+# ----------------------------------------------------------------------------- rho, the stop rule, the plants
+
+
+def test_rho_is_the_laws_command_at_the_measured_pose():
+    # Every disturbance on: rho = J(mu_m)^-T tau_c with mu_m = mu + the measurement noise the run drew.
+    from rprs.dynamics.equations import library_of
+
+    r = simulate(Circle(), "pc", W3, duration=0.2, seed=7)
+    assert r.mu is not None and r.tau is not None and r.rho is not None  # kept in memory
+    n_mu, _, _ = Disturbances().draw(7, r.steps)
+    je = library_of(W3, compiled=False).functions["joint_efforts"]
+    at = {
+        "measured": np.array([np.asarray(je(m, t, W3.vector())).ravel() for m, t in zip(r.mu + n_mu, r.tau)]),
+        "true": np.array([np.asarray(je(m, t, W3.vector())).ravel() for m, t in zip(r.mu, r.tau)]),
+    }
+    scale = np.abs(r.rho).max(axis=0)
+    assert np.all(np.abs(r.rho - at["measured"]).max(axis=0) <= 1e-12 * scale)
+    assert np.any(np.abs(r.rho - at["true"]).max(axis=0) > 1e-9 * scale)  # the pose matters: it is the measured one
+
+
+def test_the_stop_rule_is_the_same_in_numpy_and_in_casadi():
+    import casadi as ca
+
+    from rprs.control import stop
+
+    s = np.array([0.5, 0.2, -0.1, np.nan, 0.3, 0.3, 0.3])
+    rho = np.zeros((7, 6))
+    rho[4, 2], rho[5, 5], rho[6, 0] = 2e5, np.nan, -1e5  # beyond, not finite, at the limit (not beyond)
+    want = [False, False, True, False, True, True, False]
+    assert stop.stops(s, 0.5, rho, 1e5).tolist() == want
+    sym = [ca.SX.sym("s"), ca.SX.sym("s0"), ca.SX.sym("rho", 6), ca.SX.sym("limit")]
+    f = ca.Function("rule", sym, [stop.stops(*sym, stop.casadi_rule())])
+    assert [bool(f(s[k], 0.5, rho[k], 1e5)) for k in range(7)] == want
+    assert not stop.stops(np.array([-0.1]), 0.0, np.zeros((1, 6)), 1e5)[0]  # s0 not known yet: no crossing
+
+
+def test_the_guard_names_the_joint_and_leg_of_an_effort_beyond_the_limit():
+    from rprs.control.harness import guard
+
+    mu = np.tile([0.0, 0.0, 0.15, 0.0, 0.0, 0.0], (4, 1))
+    s = np.array([0.8, 0.8, 0.7, -0.2])
+    rho = np.zeros((4, 6))
+    rho[2, 4] = -3e5  # d2
+    k, leg, cause, value = guard(mu, W3, s, s[0], rho, 1e5)
+    assert (k, leg, value) == (2, 2, 3e5) and "|rho_d2| above 100000" in cause
+    rho[2, 4] = 0.0
+    k, leg, cause, _ = guard(mu, W3, s, s[0], rho, 1e5)
+    assert (k, leg) == (3, 0) and "forward singularity crossed" in cause
+    assert guard(mu, W3) is None  # a task-space plant: no stop rule, and every pose is physical
+
+
+def test_a_plant_is_found_by_name_or_given_as_a_factory():
+    from rprs.control.plants import PLANT_TYPES, CasadiPlant, Plant
+
+    with pytest.raises(ValueError, match="plant must be one of casadi, mujoco, got 'gazebo'"):
+        simulate(Circle(), "pc", duration=0.01, plant="gazebo")
+    seen = []
+
+    class Counted(CasadiPlant):
+        name = "counted"
+
+        def advance(self, ref, noise, dist):
+            seen.append(len(ref))
+            return super().advance(ref, noise, dist)
+
+    assert isinstance(Counted(W3, TABLE2, Friction(), _law()), Plant)
+    base = simulate(Circle(), "pc", duration=2.5, seed=1)
+    mine = simulate(Circle(), "pc", duration=2.5, seed=1, plant=Counted)
+    assert seen == [1000, 1000, 500] and mine.plant == "counted"
+    assert mine.mu is not None and base.mu is not None and np.array_equal(mine.mu, base.mu)
+    assert set(PLANT_TYPES) == {"casadi", "mujoco"}
+
+
+def _law():
+    from rprs.control.plants import LawInputs
+
+    return LawInputs(W3.vector(), TABLE2.scaled(0.9).vector(), Gains().vector("pc"))
+
+
+def test_a_run_on_the_task_space_plant_never_imports_mujoco():
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys, warnings; warnings.simplefilter('ignore')\n"
+        "from rprs.control import Circle, simulate\n"
+        "r = simulate(Circle(), 'pc', duration=0.01)\n"
+        "print(r.completed, 'mujoco' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["True", "False"]

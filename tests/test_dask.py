@@ -23,7 +23,7 @@ from rprs.design import PathTask, optimize
 from rprs.design.objectives import EffortTerms
 from rprs.design.sizing import EQ32, SizingProblem, evaluate_population
 from rprs.dynamics.params import workspace
-from rprs.parallel import PoolExecutor, open_executor, workers_of
+from rprs.util.parallel import PoolExecutor, open_executor, workers_of
 
 NO_DASK = "distributed is not installed: pip install '.[dask,test]' to run the Dask tests"
 

@@ -263,7 +263,7 @@ def other_user():
 
 
 def test_a_file_another_user_owns_is_read_only_to_us_though_its_folder_is_writable(other_user):
-    from rprs.files import check_writable_file
+    from rprs.util.files import check_writable_file
 
     with tempfile.TemporaryDirectory() as d:
         os.chmod(d, 0o777)  # the rename would succeed: only the file's mode says no
@@ -284,3 +284,159 @@ def test_a_file_another_user_owns_is_read_only_to_us_though_its_folder_is_writab
         _, status = os.waitpid(pid, 0)
         assert os.waitstatus_to_exitcode(status) == 0
         assert check_writable_file(out) == out  # root may replace it: a write bit is set
+
+
+# ----------------------------------------------------------------------------- robots: format 2, and format 1 read
+
+
+def _ups():
+    from rprs.dynamics.robot import get
+
+    return get("ups")
+
+
+def test_a_file_names_its_robot_and_every_robot_round_trips_exactly(tmp_path):
+    from rprs.dynamics.designfile import FORMAT
+
+    ups = _ups()
+    cases = [
+        (W3, Inertia(m_p=2.5), ReachLimits(s_min=0.1)),
+        (ups.designs["spec-check"].replace(R_p=0.125), ups.inertia(payload=1.5), ups.limits(clearance=0.04)),
+    ]
+    for geom, inertia, limits in cases:
+        f = tmp_path / f"{geom.robot_name}.json"
+        DesignFile(geom, limits, inertia, {"kind": "poses", "name": "x", "poses": [[0, 0, 0.3, 0, 0, 0]]}).save(f)
+        d = json.loads(f.read_text())
+        assert d["format"] == FORMAT == "rprs-design/2" and d["robot"] == geom.robot_name
+        # The sections are the robot's own dataclass fields, in their order.
+        assert list(d["geometry"]) == [fl.name for fl in dataclasses_fields(type(geom))]
+        assert list(d["inertia"]) == list(type(inertia).FIELDS)
+        back = DesignFile.load(f)
+        assert back.geometry == geom and back.limits == limits and back.inertia == inertia
+        assert back.robot.name == geom.robot_name
+        again = tmp_path / "again.json"
+        back.save(again)
+        assert again.read_text() == f.read_text()
+
+
+def dataclasses_fields(cls):
+    import dataclasses
+
+    return dataclasses.fields(cls)
+
+
+def test_a_format_1_file_is_read_as_the_3_rprs_design_it_was(tmp_path):
+    v1 = {
+        "format": "rprs-design/1",
+        "geometry": {"r": 0.1, "l": 0.5, "d_max": 0.8, "delta": 0.02, "psi": [0.0, 2.0, 4.0], "R": None},
+        "limits": {"s_min": 0.1},
+        "inertia": {"m_p": 2.0},
+        "certified_for": {"kind": "path", "path": "polygon", "duration": 120.0},
+        "certificate": None,
+        "provenance": {"toolkit": "rprs 0.9"},
+    }
+    f = tmp_path / "v1.json"
+    f.write_text(json.dumps(v1))
+    back = DesignFile.load(f)
+    assert back.robot.name == "rprs"
+    assert back.geometry == W3.replace(r=0.1, l=0.5, d_max=0.8, delta=0.02, psi=(0.0, 2.0, 4.0))
+    assert back.limits == ReachLimits(s_min=0.1) and back.inertia == Inertia(m_p=2.0)
+    assert back.certified_for == v1["certified_for"]
+    # Written again, it is a format-2 file naming its robot, and reads back the same.
+    back.save(tmp_path / "v2.json")
+    d = json.loads((tmp_path / "v2.json").read_text())
+    assert d["format"] == "rprs-design/2" and d["robot"] == "rprs"
+    assert DesignFile.load(tmp_path / "v2.json") == back
+    # Format 1 knew no robot: a "robot" key there is not read as one.
+    f.write_text(json.dumps(v1 | {"robot": "ups"}))
+    with pytest.raises(DesignFileError, match="unknown field.*'robot'"):
+        DesignFile.load(f)
+
+
+UPS_GEOMETRY = {"R_b": 0.25, "R_p": 0.15, "L_min": 0.3, "stroke": 0.2}
+
+
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        (json.dumps({"format": "rprs-design/2", "geometry": UPS_GEOMETRY}), "'robot' is missing"),
+        (json.dumps({"format": "rprs-design/2", "robot": "hexapod", "geometry": UPS_GEOMETRY}), "'robot' is 'hexapod'"),
+        (json.dumps({"format": "rprs-design/2", "robot": 6, "geometry": UPS_GEOMETRY}), "'robot' is 6"),
+        # Another robot's fields are unknown fields of this robot's sections, named as such.
+        (json.dumps({"format": "rprs-design/2", "robot": "rprs", "geometry": UPS_GEOMETRY}), "'geometry.L_min'"),
+        (
+            json.dumps({"format": "rprs-design/2", "robot": "ups", "geometry": {"r": 0.1, "l": 0.5, "d_max": 0.8}}),
+            "'geometry.d_max'",
+        ),
+        (
+            json.dumps({"format": "rprs-design/2", "robot": "ups", "geometry": {**UPS_GEOMETRY, "strok": 0.1}}),
+            "'geometry.strok'",
+        ),
+        (
+            json.dumps(
+                {"format": "rprs-design/2", "robot": "ups", "geometry": {"R_b": 0.25, "R_p": 0.15, "L_min": 0.3}}
+            ),
+            "'geometry.stroke' is missing",
+        ),
+        (
+            json.dumps({"format": "rprs-design/2", "robot": "ups", "geometry": {**UPS_GEOMETRY, "R_p": "wide"}}),
+            "'geometry.R_p' must be a finite number",
+        ),
+        (
+            json.dumps({"format": "rprs-design/2", "robot": "ups", "geometry": {**UPS_GEOMETRY, "stroke": -0.1}}),
+            "'geometry.stroke'",
+        ),
+        (
+            '{"format": "rprs-design/2", "robot": "ups", "geometry": {"R_b": 0.25, "R_p": 0.15, "L_min": Infinity, '
+            '"stroke": 0.2}}',
+            "not valid JSON",
+        ),
+        (
+            '{"format": "rprs-design/2", "robot": "ups", "geometry": {"R_b": 0.25, "R_b": 0.3, "R_p": 0.15, '
+            '"L_min": 0.3, "stroke": 0.2}}',
+            "'R_b' is given twice",
+        ),
+        (
+            json.dumps(
+                {"format": "rprs-design/2", "robot": "ups", "geometry": UPS_GEOMETRY, "limits": {"clearance": 0.0}}
+            ),
+            "'limits.clearance'",
+        ),
+        (
+            json.dumps(
+                {"format": "rprs-design/2", "robot": "ups", "geometry": UPS_GEOMETRY, "limits": {"phi_min": 0.1}}
+            ),
+            "'limits.phi_min'",  # a 3-RPRS limit
+        ),
+        (
+            json.dumps({"format": "rprs-design/2", "robot": "ups", "geometry": UPS_GEOMETRY, "inertia": {"m_c": 0.0}}),
+            "'inertia.m_c'",
+        ),
+        (
+            json.dumps({"format": "rprs-design/2", "robot": "ups", "geometry": UPS_GEOMETRY, "inertia": {"m_a": 1.0}}),
+            "'inertia.m_a'",  # a 3-RPRS body
+        ),
+    ],
+)
+def test_every_bad_format_2_file_names_its_field(tmp_path, text, field):
+    f = tmp_path / "bad.json"
+    f.write_text(text)
+    with pytest.raises(DesignFileError, match=field.replace("(", r"\(")):
+        DesignFile.load(f)
+
+
+def test_a_format_2_file_of_the_6_ups_with_defaults_left_out_takes_the_robots_defaults(tmp_path):
+    ups = _ups()
+    f = tmp_path / "ups.json"
+    f.write_text(json.dumps({"format": "rprs-design/2", "robot": "ups", "geometry": UPS_GEOMETRY}))
+    back = DesignFile.load(f)
+    assert back.geometry == ups.designs["spec-check"]
+    assert back.limits == ups.limits() and back.inertia is None
+
+
+def test_a_design_file_refuses_limits_or_inertias_of_another_robot():
+    ups = _ups()
+    with pytest.raises(ValueError, match="not the 6-UPS"):
+        DesignFile(ups.designs["spec-check"], ReachLimits())
+    with pytest.raises(ValueError, match="not the 3-RPRS"):
+        DesignFile(W3, None, ups.inertia())

@@ -18,14 +18,11 @@ import numpy as np
 import pytest
 
 from conftest import VP, W3, errors, rprs, strict_json
-from rprs.control.export import (
-    WARNING_FLAGS,
-    export_controller,
-    load_law,
-    recorded_run,
-    simulate_isolated,
-)
+from rprs.control.export import WARNING_FLAGS, export_controller
+from rprs.control.exported import load_law
+from rprs.control.isolated import simulate_isolated
 from rprs.control.laws import CONTROLLERS, TS, Gains
+from rprs.control.recording import recorded_run
 from rprs.dynamics.params import TABLE2
 
 DESIGN_NAMES = {"vp": VP, "paper-W3": W3}
@@ -314,7 +311,7 @@ def test_an_unwritable_dir_is_refused_before_anything_is_generated(tmp_path):
 
 @needs_cc
 def test_a_damaged_cached_library_is_built_again(exports, tmp_path, monkeypatch, capfd):
-    from rprs.control.export import build_library
+    from rprs.control.exported import build_library
 
     monkeypatch.setenv("RPRS_CACHE_DIR", str(tmp_path))
     folder = exports["pcwo", "vp"]
@@ -523,7 +520,7 @@ def test_the_law_in_a_child_process_gives_the_numbers_of_the_law_in_this_one(sma
 
 @needs_cc
 def test_a_failed_export_leaves_the_earlier_one_byte_for_byte_and_a_failed_first_one_nothing(tmp_path, monkeypatch):
-    import rprs.files
+    import rprs.util.files
 
     out = tmp_path / "law"
     export_controller(out, "pc", VP, design="vp", steps=10)
@@ -540,7 +537,7 @@ def test_a_failed_export_leaves_the_earlier_one_byte_for_byte_and_a_failed_first
         return failing
 
     for name in ("write_bytes", "write_text"):  # whichever the export writes with
-        monkeypatch.setattr(rprs.files, name, disk_full_after_the_first_file(getattr(rprs.files, name)))
+        monkeypatch.setattr(rprs.util.files, name, disk_full_after_the_first_file(getattr(rprs.util.files, name)))
     with pytest.raises(OSError, match="No space left"):
         export_controller(out, "pc", VP, design="vp", estimate_scale=0.5, steps=10)  # another law
     assert len(calls) == 2
@@ -570,3 +567,17 @@ def test_an_export_replaces_only_an_earlier_export_and_keeps_the_other_laws(tmp_
     assert not (out / "example").exists()  # the PC example's build is not the CTC example's
     assert sorted(p.name for p in out.iterdir()) == sorted([*done.files, *pc])
     assert load_law(out, "pc", VP).sizes["n_state"] == 12
+
+
+@needs_cc
+def test_the_manifest_names_the_robot_and_one_without_a_robot_is_the_3rprs(small_pc, tmp_path):
+    m = json.loads((small_pc / "rprs_pc.json").read_text())
+    assert m["robot"] == "rprs" and "shift_z" not in m["reference"]  # the 3-RPRS's paths are SPEC's own
+    # An export from before the robots were named: the manifest (which no hash covers) has no "robot".
+    older = copy_of(small_pc, tmp_path / "older")
+    (older / "rprs_pc.json").write_text(json.dumps({k: v for k, v in m.items() if k != "robot"}))
+    assert load_law(older, "pc", VP).manifest.get("robot") is None
+    # A robot this rprs does not have is refused, with the field named.
+    (older / "rprs_pc.json").write_text(json.dumps({**m, "robot": "delta"}))
+    with pytest.raises(ValueError, match="'robot' 'delta' is not a robot of this rprs"):
+        load_law(older, "pc", VP)

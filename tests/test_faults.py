@@ -8,7 +8,7 @@ import sys
 import time
 
 from conftest import ROOT
-from rprs.files import atomic_write, check_writable_dir, write_text
+from rprs.util.files import atomic_write, check_writable_dir, write_text
 
 
 def _umask():

@@ -19,7 +19,7 @@ from hypothesis.extra import numpy as hnp
 from conftest import VP, rprs, strict_json
 from rprs.dynamics.numtext import format_rows
 from rprs.dynamics.paths import Circle, read_table, write_table
-from rprs.jsonout import strict
+from rprs.util.jsonout import strict
 
 POSE_HEADER = "X,Y,Z,ALPHA,BETA,GAMMA"
 

@@ -196,3 +196,55 @@ def test_without_a_build_the_mujoco_plant_falls_back_to_the_python_loop(tmp_path
     assert out[0] == "True 50" and out[1].startswith("refused: the C co-simulation loop is not available")
     said = [line for line in r.stderr.splitlines() if "Python loop" in line]
     assert len(said) == 1 and said[0].startswith("rprs: compiling rprs_mujoco_loop failed")
+
+
+# ----------------------------------------------------------------------------- the robot's part of the model
+
+
+@pytest.mark.parametrize("robot", ["rprs", "ups"])
+def test_set_pose_with_rates_moves_the_closed_chain_as_the_pose_moves(robot):
+    # Phi = robot.mujoco_rates is in MuJoCo's own dof order: the chain's constraints do not move, and
+    # the platform's velocity is dmu's (linear in the world frame).
+    from rprs.dynamics.robot import get
+
+    rob = get(robot)
+    geom = VP if robot == "rprs" else rob.designs["spec-check"]
+    m, d = mp.load(geom)
+    mu = rob.home(geom) + np.array([0.01, -0.02, 0.01, 0.05, -0.04, 0.03])
+    dmu = np.array([0.02, 0.01, -0.03, 0.2, -0.1, 0.15])
+    mp.set_pose(m, d, geom, mu, dmu)
+    assert d.nefc and np.abs(d.efc_pos).max() < 1e-12
+    assert np.abs(d.efc_vel).max() < 1e-12 * max(1.0, np.abs(d.qvel).max())
+    free = m.jnt_dofadr[m.joint("platform").id]
+    assert np.allclose(d.qvel[free : free + 3], dmu[:3], rtol=0, atol=1e-15)
+    # The actuated joints, found by the robot's joint names, move at q_dot = J mu_dot.
+    act = [m.jnt_dofadr[m.joint(j.name).id] for j in rob.joints]
+    assert np.allclose(d.qvel[act], rob.jacobian(mu, geom) @ dmu, rtol=1e-12, atol=1e-15)
+
+
+def test_the_exported_mjcf_says_what_it_changes_and_names_the_joints_as_the_robot():
+    from rprs.dynamics.robot import get
+
+    text = mp.export_mjcf(W3)
+    assert "3-RPRS design r = 0.064 m" in text and "axial inertia" in text and "diag(0.2, 0.02, 0.03)" in text
+    m = mp.compile_mjcf(text)
+    assert [m.actuator(i).trnid[0] for i in range(m.nu)] == [m.joint(j.name).id for j in get("rprs").joints]
+    ups = get("ups")
+    text = mp.export_mjcf(ups.designs["spec-check"])
+    assert "6-UPS Gough-Stewart platform design R_b = 0.25 m" in text and "triangle" not in text
+    m = mp.compile_mjcf(text)
+    assert [m.actuator(i).trnid[0] for i in range(m.nu)] == [m.joint(j.name).id for j in ups.joints]
+
+
+def test_mujoco_reports_the_laws_command_and_carries_the_disturbance_through_the_actuators():
+    from rprs.dynamics.equations import library_of
+
+    r = simulate(path("polygon"), "pc", VP, plant="mujoco", duration=0.3, seed=5)
+    n_mu, _, dist = Disturbances().draw(5, r.steps)
+    je = library_of(VP, compiled=False).functions["joint_efforts"]
+    mu_m = r.mu + n_mu
+    law = np.array([np.asarray(je(m, t, VP.vector())).ravel() for m, t in zip(mu_m, r.tau)])
+    carried = np.array([np.asarray(je(m, t + e, VP.vector())).ravel() for m, t, e in zip(mu_m, r.tau, dist)])
+    scale = np.abs(law).max(axis=0)
+    assert np.all(np.abs(r.rho - law).max(axis=0) <= 1e-9 * scale)
+    assert np.any(np.abs(r.rho - carried).max(axis=0) > 1e-4 * scale)

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, errors, push_out_path, rprs, strict_json
-from rprs import files, runtime
-from rprs.files import RefusedTarget, incomplete_name, staged, staged_dir
+from rprs.util import files, runtime
+from rprs.util.files import RefusedTarget, incomplete_name, staged, staged_dir
 
 POSE = ["--pose", "0.05", "0", "0.2", "0", "0", "0"]
 
@@ -364,7 +364,7 @@ def test_help_and_version_with_json_print_one_json_object():
 
 
 def test_an_ipv6_scheduler_address_is_taken():
-    from rprs.parallel import SchedulerError, parse_scheduler
+    from rprs.util.parallel import SchedulerError, parse_scheduler
 
     assert parse_scheduler("tcp://[::1]:8786") == ("tcp", "tcp://[::1]:8786")
     assert parse_scheduler(" tcp://[fe80::1%eth0]:8786 ") == ("tcp", "tcp://[fe80::1%eth0]:8786")

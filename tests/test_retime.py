@@ -175,6 +175,7 @@ def test_an_unreachable_path_exits_1_naming_the_limit():
         (["--path", "polygon", "--omega", 2, "--max-torque", 6, "--max-force", 80], "--omega"),
         (["--path", "polygon", "--max-torque", 6], "--max-force"),
         (["--path", "polygon", "--max-torque", 6, "--max-force", 80, "--max-joint-speed", 1, -2], "--max-joint-speed"),
+        (["--path", "polygon", "--max-torque", 6, "--max-force", 80, "--max-joint-speed", 1], "takes 2 value(s)"),
         (["--poses", "{timed}", "--max-torque", 6, "--max-force", 80], "time column T"),
         (["--poses", "{repeated}", "--max-torque", 6, "--max-force", 80], "pose 2 repeats pose 1"),
         (["--trajectory", "{missing}", "--max-torque", 6, "--max-force", 80], "no such file"),

@@ -161,3 +161,74 @@ def test_bounds_and_seeds_are_checked():
         with pytest.raises(ValueError, match=r"seed must be an integer in \[0, 4294967295\]"):
             check_seed(bad)
     assert check_seed(2**32 - 1) == 2**32 - 1
+
+
+# ----------------------------------------------------------------------------- the optimisers on their own
+
+
+class Hyperbola:
+    """Minimise x + y on [0, 1]^2 with x y >= 1/2: the optimum is x = y = sqrt(1/2), x + y = sqrt 2."""
+
+    from rprs.dynamics.robot import Variable
+
+    variables = (Variable("x", 0.0, 1.0), Variable("y", 0.0, 1.0))
+    constraint_names = ["xy"]
+    evaluations = 0
+
+    xl, xu = np.zeros(2), np.ones(2)
+
+    def evaluate(self, X):
+        X = np.atleast_2d(X)
+        self.evaluations += len(X)
+        return X.sum(axis=1)[:, None], (0.5 - X[:, 0] * X[:, 1])[:, None]
+
+    violation = staticmethod(lambda G: np.maximum(G, 0.0).sum(axis=1))
+
+    def prepare(self):
+        pass
+
+
+def test_one_minimize_behind_the_ga_and_de_with_terminations_as_objects():
+    from rprs.design.ga import DE, GA, Feasible, MaxGenerations, Stall, minimize
+
+    res = minimize(Hyperbola(), GA(30), MaxGenerations(60), seed=4)
+    assert res.generations == 60 and len(res.history) == 60 and res.algorithm == "ga"
+    assert res.feasible[res.best] and res.F[res.best, 0] == pytest.approx(math.sqrt(2), rel=2e-3)
+    assert res.F[res.best, 0] >= math.sqrt(2) - 1e-12  # never better than the optimum
+    again = minimize(Hyperbola(), GA(30), MaxGenerations(60), seed=4)
+    assert np.array_equal(again.X, res.X) and again.history == res.history
+    stalled = minimize(Hyperbola(), GA(30), MaxGenerations(500) | Stall(10, tol=1e-3), seed=4)
+    assert 10 < stalled.generations < 500  # the stall, not the cap, ended it
+    first = minimize(Hyperbola(), GA(30), MaxGenerations(500) | Feasible(), seed=4)
+    V = [h["best_violation"] for h in first.history]
+    assert V[-1] == 0 and all(v > 0 for v in V[:-1])  # stopped at the first feasible best
+    # Going on from a state counts the generations of both calls.
+    more = minimize(Hyperbola(), GA(30), MaxGenerations(70), seed=4, state=res.state)
+    assert more.generations == 70
+    de = minimize(Hyperbola(), DE(30), MaxGenerations(80), seed=4)
+    assert de.algorithm == "de" and de.feasible[0] and de.F[0, 0] == pytest.approx(math.sqrt(2), rel=2e-3)
+    with pytest.raises(ValueError, match="generation cap"):
+        minimize(Hyperbola(), DE(30), Stall(10), seed=4)
+
+
+class TwoObjectives(Hyperbola):
+    """Minimise (x, (1 - x)^2 + y) on [0, 1]^2: the front is y = 0, f2 = (1 - f1)^2."""
+
+    constraint_names = []
+
+    def evaluate(self, X):
+        X = np.atleast_2d(X)
+        self.evaluations += len(X)
+        return np.stack([X[:, 0], (1 - X[:, 0]) ** 2 + X[:, 1]], axis=1), np.zeros((len(X), 0))
+
+
+def test_nsga2_behind_the_same_minimize_finds_a_front_derived_by_hand():
+    from rprs.design.ga import NSGA2, MaxGenerations, minimize
+
+    res = minimize(TwoObjectives(), NSGA2(40), MaxGenerations(60), seed=3)
+    assert res.algorithm == "nsga2" and res.generations == 60
+    front = res.F[res.front]
+    assert len(front) >= 20 and np.ptp(front[:, 0]) > 0.5  # spread along the front
+    above = front[:, 1] - (1 - front[:, 0]) ** 2
+    assert np.all(above >= -1e-12)  # nothing beyond the true front ...
+    assert np.mean(above < 5e-3) >= 0.8  # ... and most of it on it

@@ -8,6 +8,7 @@ from conftest import W3, study
 from rprs.cli.optimize import PATH_RESERVE
 from rprs.design import PathTask
 from rprs.design.pareto import nondominated
+from rprs.dynamics.designfile import DesignFile
 from rprs.dynamics.effort import TaskSamples, efforts
 from rprs.dynamics.params import Geometry, ReachLimits
 from rprs.dynamics.paths import Circle, Polygon, ReferencePath
@@ -63,7 +64,7 @@ def test_task_design_writes_its_files_and_states_its_numbers(task_design):
 @pytest.mark.slow  # a whole study, if at its quick budget: about a minute with its fixture
 def test_the_union_design_is_certified_for_both_paths_and_said_so(task_design):
     out, r = task_design
-    g = Geometry.load(out / "task_design_union.json")
+    g = DesignFile.load(out / "task_design_union.json").geometry
     md = (out / "task_design.md").read_text()
     assert f"r = {g.r:.4f} m, l = {g.l:.4f} m, d_max = {g.d_max:.4f} m; certified r + l + d_max = {g.size:.4f} m" in md
     for task in (PathTask(Polygon()), PathTask(Circle(orientation_scale=SCALE))):  # an independent certificate

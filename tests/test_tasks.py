@@ -11,7 +11,7 @@ from conftest import VP, W3, random_reachable_poses, rprs, strict_json
 from rprs.design import BoxTask, PathTask, PoseTask, UnionTask, optimize
 from rprs.design.sizing import max_orientation_scale
 from rprs.dynamics.designfile import DesignFile, DesignFileError
-from rprs.dynamics.params import TABLE2, Box, Geometry, Inertia, ReachLimits
+from rprs.dynamics.params import TABLE2, Box, Inertia, ReachLimits
 from rprs.dynamics.paths import Circle, Polygon
 
 
@@ -21,7 +21,7 @@ def test_a_design_file_round_trips_exactly(tmp_path):
     f = tmp_path / "d.json"
     res.save(f, inertia=TABLE2)
     back = DesignFile.load(f)
-    assert back.geometry == res.geometry and Geometry.load(f) == res.geometry
+    assert back.geometry == res.geometry and DesignFile.load(f).geometry == res.geometry
     assert back.limits == ReachLimits() and back.inertia == TABLE2
     assert back.as_dict() == res.design_file(TABLE2).as_dict() | {"provenance": back.provenance}
     assert back.certified_for is not None and back.certificate is not None

@@ -10,11 +10,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from rprs.control import mujoco_plant as mp
 from rprs.dynamics.equations import model
 from rprs.dynamics.params import Friction, G
 from rprs.dynamics.pose import rotation
 from rprs.dynamics.robots import ups
-from rprs.dynamics.robots import ups_model as um
+from rprs.dynamics.robots import ups as um
 
 GEOM = ups.StewartGeometry(R_b=0.25, R_p=0.15, L_min=0.30, stroke=0.20)  # SPEC section 10's check design
 INERTIA = ups.StewartInertia()
@@ -25,7 +26,7 @@ FR_OFF = Friction.off().vector()
 
 
 # ----------------------------------------------------------------------------- the library's model
-# The generic builder of rprs.dynamics.equations turns ups_model.bodies() into M, C, g; "lagrange" is
+# The generic builder of rprs.dynamics.equations turns ups.bodies() into M, C, g; "lagrange" is
 # SPEC's definition (M = d^2T/dmu_dot^2), "newton-euler" an independent path through the same bodies.
 
 
@@ -211,7 +212,7 @@ def test_gravity_is_the_gradient_of_the_potential_in_task_space():
 
 @pytest.fixture(scope="module")
 def mj():
-    return um.load(GEOM, INERTIA)
+    return mp.load(GEOM, INERTIA)
 
 
 def test_the_mjcf_loads_assembled_with_its_joints_in_order(mj):
@@ -243,13 +244,13 @@ def test_the_mjcf_loads_assembled_with_its_joints_in_order(mj):
     assert model.body_mass[model.body("platform").id] == 2.0
     assert model.body_mass[model.body("cylinder1").id] == 0.6 and model.body_mass[model.body("rod6").id] == 0.3
     assert np.array_equal(model.body_inertia[body], [0.02, 0.02, 0.04])
-    assert um.load(GEOM, INERTIA, timestep=2e-3)[0].opt.timestep == 2e-3
+    assert mp.load(GEOM, INERTIA, timestep=2e-3)[0].opt.timestep == 2e-3
 
 
 def test_mujoco_mass_matrix_and_gravity_equal_ours(mj):
     model, data = mj
     for mu in [MU1, MU2, *s1_poses(8, seed=3)]:
-        M_mj, g_mj = um.task_space_terms(model, data, GEOM, mu)  # Phi^T M_q Phi and Phi^T g_q
+        M_mj, g_mj = mp.task_space_terms(model, data, GEOM, mu)  # Phi^T M_q Phi and Phi^T g_q
         assert np.abs(data.efc_pos).max() < 1e-12  # set_pose closed the chain
         M, g = ev("M", mu), ev("g", mu)
         assert np.linalg.norm(M_mj - M) <= 1e-8 * np.linalg.norm(M)
@@ -298,6 +299,6 @@ def test_the_tiny_axial_inertia_does_not_change_the_result():
     M = ev("M", MU2)
     err = []
     for a in (1e-9, 1e-7):
-        model, data = um.load(GEOM, INERTIA, axial=a)
-        err.append(np.linalg.norm(um.task_space_terms(model, data, GEOM, MU2)[0] - M))
+        model, data = mp.load(GEOM, INERTIA, axial=a)
+        err.append(np.linalg.norm(mp.task_space_terms(model, data, GEOM, MU2)[0] - M))
     assert err[0] < 1e-8 * np.linalg.norm(M) and 90 < err[1] / err[0] < 110

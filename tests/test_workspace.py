@@ -63,3 +63,66 @@ def test_singularity_certificate_is_the_minimum_of_a_much_denser_scan():
     assert report.worst["singularity"].margin == pytest.approx(brute, abs=1e-6)
     # ... at a corner of the box, the point farthest from the axis, where s is least at zero tilt.
     assert np.abs(report.worst["singularity"].pose[:2]) == pytest.approx([0.05, 0.05], abs=1e-6)
+
+
+def test_a_certificate_says_which_limits_are_exact_and_which_sampled():
+    from rprs.design import PathTask, PoseTask
+    from rprs.dynamics.paths import Polygon
+
+    box = check_box(VP, WORKSPACES["W1"], n_xy=21).as_dict()["method"]
+    assert box == {"elevation": "exact", "clearance": "exact", "stroke": "exact", "singularity": "sampled"}
+    path = PathTask(Polygon(duration=5.0)).certify(VP).as_dict()["method"]
+    assert path == dict.fromkeys(kin.LIMIT_NAMES, "sampled")  # samples refined at their local minima
+    poses = PoseTask(np.array([[0.0, 0.0, 0.15, 0.0, 0.0, 0.0]])).certify(VP).as_dict()["method"]
+    assert poses == dict.fromkeys(kin.LIMIT_NAMES, "exact")  # the poses are the whole task
+    merged = check_box(VP, WORKSPACES["W1"], n_xy=21).merged(PathTask(Polygon(duration=5.0)).certify(VP))
+    assert merged.method["elevation"] == "sampled" and merged.method["singularity"] == "sampled"
+
+
+def test_the_exact_margins_are_the_robots_own():
+    from rprs.dynamics.robot import get
+
+    box, angles = WORKSPACES["W2"], np.array([0.02, -0.05, 0.1])
+    mine = exact_margins(VP, box, angles)
+    theirs = get("rprs").exact_box_margins(VP, box, angles)
+    assert set(mine) == set(theirs) == {"elevation", "clearance", "stroke"}
+    for name, (margin, pose, leg) in theirs.items():
+        assert mine[name].margin == margin and np.array_equal(mine[name].pose, pose) and mine[name].leg == leg
+        assert mine[name].as_dict().get("leg") == leg and "legs" not in mine[name].as_dict()
+
+
+def test_lockstep_runs_are_the_runs_one_after_another():
+    # Each run of L-BFGS-B is the very run scipy makes alone, however many wait together for their values.
+    from scipy.optimize import minimize
+
+    from rprs.design.workspace import lockstep_minimize
+
+    centres = np.array([[0.2, 0.7], [0.9, 0.1], [0.5, 0.5], [0.05, 0.95], [0.3, 0.3]])
+
+    def f_one(u, c):
+        return float(np.sum((u - c) ** 2) + 0.1 * np.sin(7 * u[0]) * np.cos(5 * u[1]))
+
+    calls = []
+
+    def f_batch(U, ids):
+        calls.append(len(U))
+        return np.array([f_one(u, centres[i]) for u, i in zip(U, ids)])
+
+    starts = np.array([[0.5, 0.5], [0.1, 0.9], [0.8, 0.2], [0.0, 0.0], [1.0, 1.0]])
+    together = lockstep_minimize(f_batch, starts)
+    for u0, c, res in zip(starts, centres, together):
+        alone = minimize(lambda u, c=c: f_one(u, c), u0, method="L-BFGS-B", bounds=[(0.0, 1.0)] * 2)
+        assert np.array_equal(res.x, alone.x) and res.fun == alone.fun and res.nfev == alone.nfev
+    assert max(calls) == len(starts) and len(calls) < sum(r.nfev for r in together)  # batched, not one by one
+    in_waves = lockstep_minimize(f_batch, starts, wave=2)
+    assert all(np.array_equal(a.x, b.x) for a, b in zip(together, in_waves))
+
+
+def test_a_failing_batch_is_raised_in_the_callers_thread():
+    from rprs.design.workspace import lockstep_minimize
+
+    def f_batch(U, ids):
+        raise ArithmeticError("no margins here")
+
+    with pytest.raises(ArithmeticError, match="no margins here"):
+        lockstep_minimize(f_batch, np.full((3, 3), 0.5))

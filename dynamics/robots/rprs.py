@@ -27,8 +27,9 @@ from rprs.dynamics.params import (
     Inertia,
     ReachLimits,
 )
-from rprs.dynamics.pose import casadi_ops, rotation, rotation_sx
+from rprs.dynamics.pose import casadi_ops, omega_body, rotation, rotation_sx
 from rprs.dynamics.robot import Joint, Robot, Variable
+from rprs.util.runtime import memo
 
 # Eq. 32: 0.04 < r < 0.4, 0.1 < l < 0.8, 0 < d_max < 1 (m).
 EQ32 = ((0.04, 0.4), (0.1, 0.8), (0.0, 1.0))
@@ -137,6 +138,30 @@ def leg_space(geom: SymbolicGeometry, mu, dmu, p):
     return M, g, bias
 
 
+AXIAL = 1e-9  # kg m^2: a slender link's axial inertia in the MuJoCo model, which MuJoCo needs positive
+
+
+def _f(x) -> str:
+    """A number for MJCF: the shortest text that reads back as the same double."""
+    return repr(float(x))
+
+
+@memo
+def _rates_function(layout):
+    """Phi(mu, geo) as a CasADi Function, once per layout: mu_dot -> MuJoCo's qvel in its dof order (15 x 6)."""
+    mu, dmu = ca.SX.sym("mu", 6), ca.SX.sym("dmu", 6)
+    geo = ca.SX.sym("geo", len(GEOMETRY_FIELDS))
+    sgeom = SymbolicGeometry(geo, layout)
+    parts = ca.vertsplit(mu)
+    q = ROBOT.ik_sx(mu, sgeom)  # theta1-3, d1-3
+    offsets = kin.joint_point_offsets(parts[3], parts[4], parts[5], sgeom.r, sgeom.psi, casadi_ops())
+    phis = [ca.asin((mu[2] + off[2] - sgeom.delta) / sgeom.l) for off in offsets]
+    coords = ca.vertcat(*[c for k in range(3) for c in (q[k], q[3 + k], phis[k])])  # the tree's order
+    w_body = omega_body(rotation_sx(mu[3], mu[4], mu[5]), mu, dmu)
+    rates = ca.vertcat(ca.jtimes(coords, mu, dmu), dmu[:3], w_body)  # the free joint: v world, w body
+    return ca.Function("rprs_mujoco_rates", [mu, geo], [ca.jacobian(rates, dmu)], ["mu", "geo"], ["Phi"])
+
+
 class RPRS(Robot):
     """The spatial 3-RPRS of the paper: three legs, each a rotary and a prismatic joint at the base."""
 
@@ -151,10 +176,17 @@ class RPRS(Robot):
         Variable("l", *EQ32[1], doc="link length"),
         Variable("d_max", *EQ32[2], doc="stroke of the prismatic joints"),
     )
-    joints = tuple(Joint(f"theta{i}", "revolute") for i in (1, 2, 3)) + tuple(
+    joints = tuple(Joint(f"theta{i}", "revolute", f"th{i}") for i in (1, 2, 3)) + tuple(
         Joint(f"d{i}", "prismatic") for i in (1, 2, 3)
     )
     limit_names = kin.LIMIT_NAMES
+    margin_keys = {
+        k: (limit, None if k == "singularity" else ((1,), (2,), (3,))) for k, limit in kin.MARGIN_KEYS.items()
+    }
+    limit_units = {"elevation": "rad", "clearance": "m", "stroke": "m", "singularity": ""}
+    default_design = "paper-W3"
+    bounds_source = "eq. 32"
+    fk_modes = True
     # Violations are compared in these units, so that no one limit swamps the others.
     limit_scale = {"elevation": 1.0, "clearance": 0.01, "stroke": 0.1, "singularity": 0.1}
     certificate = "exact"
@@ -163,6 +195,10 @@ class RPRS(Robot):
     formulations = ("lagrange", "newton-euler", "leg-space")
     default_formulation = "leg-space"
     task_variables = ("d_max",)
+
+    @property
+    def library_prefix(self) -> str:
+        return "rprs"  # the names its cached libraries have always had ("rprs_model_leg_space")
 
     def batch_of_x(self, X, like=None) -> GeometryBatch:
         like = like if like is not None else Geometry(0.1, 0.3, 0.5)
@@ -301,6 +337,151 @@ class RPRS(Robot):
                     first = (int(k), int(leg) + 1, cause, float(value[k, leg]))
         return first
 
+    # MuJoCo: the same robot as a closed chain, an independent plant (rprs.control.mujoco_plant)
+    def mjcf(
+        self,
+        geom,
+        inertia=None,
+        timestep: float = 1e-3,
+        axial: float = AXIAL,
+        platform_inertia=None,
+        comment: str = "",
+    ) -> str:
+        """MJCF text of a design, laid out and assembled at ``home(geom)``.
+
+        Each leg is a tree: a hinge ``theta{i}`` about z carries the circular slider (body
+        ``arm{i-1}``), a slide ``d{i}`` the linear slider (``slider{i-1}``), and a hinge ``phi{i}``
+        about the arm's tangential axis the link (``link{i-1}``), i = 1..3; the actuated joints are
+        named as ``joints``, one motor on each in that order. The platform is a free body
+        "platform"; each spherical joint is an equality ``connect`` between the site ``tip{i-1}`` at
+        the link's end and the platform's site ``joint{i-1}``. Every joint's ``ref`` is its value at
+        the home pose, so the default configuration closes the chain. Geoms are for looks only (no
+        contacts; every body's inertia is given explicitly).
+
+        Parameters
+        ----------
+        geom : params.Geometry
+        inertia : params.Inertia, optional
+            The bodies (Table 2 by default).
+        timestep : float
+            MuJoCo's step, s (RK4 integrator).
+        axial : float
+            The links' inertia about their own axis, kg m^2 (a slender rod has none; MuJoCo needs it positive).
+        platform_inertia : 3 floats, optional
+            The platform's diagonal inertia written into the file, kg m^2; by default the design's own
+            where MuJoCo's compiler accepts it (``inertia.valid_platform_inertia``). The
+            co-simulation writes the exact one into the compiled model (``mujoco_plant.load``).
+        comment : str
+            Text put right after the opening ``<mujoco>`` tag (an XML comment).
+
+        Notes
+        -----
+        Bodies a and b only ever turn about the base z axis, so their x and y inertias never
+        enter the dynamics: they are set to I/2 to satisfy MuJoCo's triangle check.
+        """
+
+        i = Inertia() if inertia is None else inertia
+        R, l = geom.slider_radius, geom.l
+        sol = kin.ik(self.home(geom), geom)
+        legs = []
+        for k, psi in enumerate(geom.psi):
+            n = k + 1
+            d0, phi0 = float(sol.d[k]), float(sol.phi[k])
+            legs.append(f"""
+    <body name="arm{k}" pos="0 0 0" euler="0 0 {_f(psi)}">
+      <joint name="theta{n}" type="hinge" axis="0 0 1"/>
+      <inertial pos="{_f(R)} 0 0" mass="{_f(i.m_a)}" diaginertia="{_f(i.I_a / 2)} {_f(i.I_a / 2)} {_f(i.I_a)}"/>
+      <geom class="look" type="capsule" fromto="0 0 0 {_f(R)} 0 0" size="0.006" rgba="0.5 0.5 0.55 1"/>
+      <geom class="look" type="box" pos="{_f(R)} 0 0" size="0.02 0.03 0.012" rgba="0.3 0.3 0.35 1"/>
+      <body name="slider{k}" pos="{_f(d0)} 0 0">
+        <joint name="d{n}" type="slide" axis="1 0 0" ref="{_f(d0)}"/>
+        <inertial pos="0 0 0" mass="{_f(i.m_b)}" diaginertia="{_f(i.I_b / 2)} {_f(i.I_b / 2)} {_f(i.I_b)}"/>
+        <geom class="look" type="box" size="0.025 0.018 0.012" rgba="0.85 0.45 0.1 1"/>
+        <body name="link{k}" pos="0 0 {_f(geom.delta)}" euler="0 {_f(phi0)} 0">
+          <joint name="phi{n}" type="hinge" axis="0 1 0" ref="{_f(phi0)}"/>
+          <inertial pos="{_f(-l / 2)} 0 0" mass="{_f(i.m_l)}" diaginertia="{_f(axial)} {_f(i.I_l)} {_f(i.I_l)}"/>
+          <site name="tip{k}" pos="{_f(-l)} 0 0"/>
+          <geom class="look" type="capsule" fromto="0 0 0 {_f(-l)} 0 0" size="0.007" rgba="0.2 0.45 0.8 1"/>
+        </body>
+      </body>
+    </body>""")
+        sites = "".join(
+            f'\n      <site name="joint{k}" pos="{_f(c[0])} {_f(c[1])} {_f(c[2])}"/>'
+            for k, c in enumerate(geom.attachments)
+        )
+        connects = "".join(
+            f'\n    <connect site1="tip{k}" site2="joint{k}" solref="0.002 1" solimp="0.9999 0.9999 0.001"/>'
+            for k in range(3)
+        )
+        motors = "".join(f'\n    <motor joint="{j.name}"/>' for j in self.joints)
+        m_p = i.m_p + i.payload
+        Ip = " ".join(_f(v) for v in (i.valid_platform_inertia if platform_inertia is None else platform_inertia))
+        z0 = self.home(geom)[2]
+        return f"""<mujoco model="3-RPRS">{comment}
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{_f(timestep)}" integrator="RK4" gravity="0 0 -9.81"/>
+  <default>
+    <default class="look"><geom contype="0" conaffinity="0" group="1"/></default>
+  </default>
+  <visual><global offwidth="960" offheight="720"/></visual>
+  <worldbody>
+    <light pos="0 -1 2" dir="0 0.5 -1" diffuse="0.9 0.9 0.9"/>
+    <camera name="view" pos="0.9 -0.9 0.42" xyaxes="0.707 0.707 0 -0.148 0.148 0.978"/>
+    <geom class="look" type="cylinder" pos="0 0 -0.015" size="{_f(R * 1.05)} 0.005" rgba="0.75 0.75 0.78 1"/>
+    <geom class="look" type="cylinder" pos="0 0 0" size="0.02 0.02" rgba="0.3 0.3 0.3 1"/>{"".join(legs)}
+    <body name="platform" pos="0 0 {_f(z0)}">
+      <freejoint name="platform"/>
+      <inertial pos="0 0 0" mass="{_f(m_p)}" diaginertia="{Ip}"/>{sites}
+      <geom class="look" type="cylinder" size="{_f(geom.r * 1.15)} 0.005" rgba="0.8 0.8 0.2 1"/>
+    </body>
+  </worldbody>
+  <equality>{connects}
+  </equality>
+  <actuator>{motors}
+  </actuator>
+</mujoco>
+"""
+
+    def mjcf_notes(self, geom, inertia) -> list[str]:
+        """What the MJCF file of a design changes from the model, one line each (for its comment)."""
+        return [
+            f"- the links' axial inertia is {AXIAL:g} kg m^2 (a slender rod has none; MuJoCo needs it positive);",
+            "- bodies a and b turn only about z, so their unused x and y inertias are I/2 (MuJoCo's check);",
+        ]
+
+    def set_pose(self, model, data, geom, mu, dmu=None) -> None:
+        """Assemble the closed chain at the pose mu (m, rad) with rates dmu (m/s, rad/s; at rest if None).
+
+        qpos from the IK (theta_i less psi_i, since each arm's frame is turned by psi_i; d_i; phi_i;
+        the platform's position and quaternion), qvel from ``mujoco_rates(geom, mu) @ dmu``; then
+        ``mj_forward``.
+        """
+        import mujoco
+
+        mu = np.asarray(mu, dtype=float)
+        sol = kin.ik(mu, geom)
+        for k in range(3):
+            n = k + 1
+            data.qpos[model.joint(f"theta{n}").qposadr[0]] = sol.theta[k] - geom.psi[k]
+            data.qpos[model.joint(f"d{n}").qposadr[0]] = sol.d[k]
+            data.qpos[model.joint(f"phi{n}").qposadr[0]] = sol.phi[k]
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, rotation(mu[3:]).ravel())
+        a = model.joint("platform").qposadr[0]
+        data.qpos[a : a + 3] = mu[:3]
+        data.qpos[a + 3 : a + 7] = quat
+        data.qvel[:] = 0 if dmu is None else self.mujoco_rates(geom, mu) @ np.asarray(dmu, dtype=float)
+        mujoco.mj_forward(model, data)
+
+    def mujoco_rates(self, geom, mu) -> np.ndarray:
+        """Phi(mu) (15 x 6): mu_dot -> MuJoCo's qvel, in its dof order.
+
+        The order is theta1, d1, phi1, theta2, d2, phi2, theta3, d3, phi3 (rad/s, m/s), then the
+        free joint's linear velocity in the world frame (m/s) and angular velocity in the
+        platform's frame (rad/s).
+        """
+        return np.array(_rates_function(tuple(geom.layout))(np.asarray(mu, dtype=float), geom.vector()))
+
     def design_text(self, geom) -> str:
         psi = ", ".join(f"{math.degrees(p):g}" for p in geom.psi)
         return (
@@ -311,4 +492,4 @@ class RPRS(Robot):
 
 ROBOT = RPRS()
 
-__all__ = ["ROBOT", "RPRS", "Bodies", "SymbolicGeometry", "leg_space", "EQ32"]
+__all__ = ["ROBOT", "RPRS", "Bodies", "SymbolicGeometry", "leg_space", "EQ32", "AXIAL"]

@@ -9,21 +9,14 @@ this package imports none of them.
 from __future__ import annotations
 
 
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("rprs")
-    except PackageNotFoundError:  # run from a source tree that was never installed
-        return "0+unknown"
-
-
 def __getattr__(name: str):
     # Read on first use: importlib.metadata takes tens of ms, and the command line installs its
     # interrupt handlers only after ``import rprs`` (a SIGTERM before them exits 143, not 130).
     if name == "__version__":
-        globals()[name] = version = _version()
-        return version
+        from rprs.util import version
+
+        globals()[name] = v = version()
+        return v
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

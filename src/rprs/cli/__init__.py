@@ -1,4 +1,7 @@
-"""The ``rprs`` command line: kinematics, reach, dynamics, sizing, simulation and export of the 3-RPRS.
+"""The ``rprs`` command line: kinematics, reach, dynamics, sizing, simulation and export of parallel robots.
+
+Every command takes --robot NAME (the 3-RPRS, rprs, by default; its --help lists the robots
+there are); a design file and a named design name their own robot.
 
 Angles and rates on the command line are in degrees (deg/s); lengths in m.
 ``--json`` prints one strict JSON object in SI units (m, rad): a value that does not
@@ -12,7 +15,7 @@ from __future__ import annotations
 
 import sys
 
-from rprs.runtime import (
+from rprs.util.runtime import (
     exit_on_interrupt_hook,
     install_interrupt_handlers,
     interrupted,
@@ -41,11 +44,23 @@ def build_parser():
     parser.add_argument("--version", action="version", version=f"rprs {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=c.Parser, metavar="COMMAND")
     for module in (kinematics, dynamics, optimize, simulate, export, controller, retime):
-        module.add(sub)
+        module.add(_RobotFirst(sub))
     for p in sub.choices.values():
         p.add_argument("--json", action="store_true", help="print one strict JSON object, SI units (m, rad)")
         p.add_argument("--debug", action="store_true", help="on an internal error, print the whole traceback")
     return parser
+
+
+class _RobotFirst:
+    """The subcommands' ``add_parser``, each command given --robot first (it decides what the others mean)."""
+
+    def __init__(self, sub):
+        self.sub = sub
+
+    def add_parser(self, *args, **kwargs):
+        p = self.sub.add_parser(*args, **kwargs)
+        c.add_robot(p)
+        return p
 
 
 def main(argv=None) -> int:
@@ -69,8 +84,8 @@ def main(argv=None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 128 + 13
     except (KeyboardInterrupt, Exception) as e:  # noqa: BLE001 - the one place that decides the exit code
-        from rprs.files import RefusedTarget
-        from rprs.parallel import SchedulerError
+        from rprs.util.files import RefusedTarget
+        from rprs.util.parallel import SchedulerError
 
         if is_interrupt(e):
             return _failed(argv, c.INTERRUPTED, f"\n{name}: interrupted; nothing half-written was left")

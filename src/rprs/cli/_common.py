@@ -114,7 +114,7 @@ def seed(text: str) -> int:
 
 def scheduler(text: str) -> str:
     """--scheduler: tcp://HOST:PORT or local:N, checked when the arguments are read."""
-    from rprs.parallel import parse_scheduler
+    from rprs.util.parallel import parse_scheduler
 
     try:
         parse_scheduler(text)
@@ -134,8 +134,8 @@ def add_scheduler(p, what: str = "evaluate") -> None:
 
 
 def executor(args):
-    """The executor of --scheduler / --workers (a context manager; see rprs.parallel.open_executor)."""
-    from rprs.parallel import open_executor
+    """The executor of --scheduler / --workers (a context manager; see rprs.util.parallel.open_executor)."""
+    from rprs.util.parallel import open_executor
 
     return open_executor(getattr(args, "scheduler", None), getattr(args, "workers", None))
 
@@ -156,82 +156,231 @@ def usage(fn, *args, **kwargs):
         raise UsageError(str(e)) from None
 
 
+# ----------------------------------------------------------------------------- robots
+
+
+def add_robot(p: argparse.ArgumentParser) -> None:
+    """--robot NAME, its choices the robots there are (``rprs.dynamics.robot.robots()``)."""
+    from rprs.dynamics.robot import DEFAULT, robots
+
+    found = robots()
+    shown = "; ".join(f"{name}: the {r.title}" for name, r in found.items())
+    p.add_argument(
+        "--robot",
+        choices=list(found),
+        metavar="NAME",
+        help=f"the robot ({shown}; default {DEFAULT}); a design file and a named design name their own, "
+        "and a --robot that contradicts them is refused",
+    )
+
+
+def get_robot(name: str):
+    """The robot of that name (``rprs.dynamics.robot.get``)."""
+    from rprs.dynamics.robot import get
+
+    return get(name)
+
+
+def robot(args):
+    """The Robot of the command: its design's (a design file or a named design), else --robot, else the default."""
+    return design(args).robot
+
+
+def default_design(rob) -> str:
+    """The named design a command takes when --design is not given: the robot's ``default_design``, else its
+    first named design."""
+    name = rob.default_design or None
+    if name is None:
+        if not rob.designs:
+            raise UsageError(f"the {rob.title} has no named design; give --design FILE")
+        name = next(iter(rob.designs))
+    return name
+
+
 # ----------------------------------------------------------------------------- designs
 
 
+class Design:
+    """What --design (and --robot) name: the robot, and a named design or a design file (one of the two)."""
+
+    def __init__(self, robot, name: str | None = None, file=None, given: str | None = None):
+        self.robot, self.name, self.file, self.given = robot, name, file, given
+
+    @property
+    def label(self) -> str:
+        """How reports name it: the design's name or the file as given."""
+        return self.name if self.file is None else str(self.given)
+
+
+def variable_flags() -> dict[str, tuple]:
+    """--NAME for each design variable of every robot: flag -> (the Variable, the robots that have it)."""
+    from rprs.dynamics.robot import robots
+
+    out: dict[str, tuple] = {}
+    for rob in robots().values():
+        for v in rob.variables:
+            flag = "--" + v.name.replace("_", "-")
+            out[flag] = (out[flag][0], out[flag][1] + [rob]) if flag in out else (v, [rob])
+    return out
+
+
+def _dest(v) -> str:
+    return f"set_{v.name}"
+
+
 def add_design(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("design (default paper-W3)")
+    from rprs.dynamics.robot import robots
+
+    g = p.add_argument_group("design (default: the robot's own, paper-W3 for the 3-RPRS)")
+    named = "; ".join(f"{r.title}: {', '.join(r.designs)}" for r in robots().values() if r.designs)
     g.add_argument(
         "--design",
-        default="paper-W3",
         metavar="NAME|FILE",
-        help="a named design (paper-W1, paper-W2, paper-W3: Table 1; vp: paper-W3 with r = 0.12 m, "
-        "singularity-free on the validation paths), or a design file written by "
-        "'rprs optimize --out FILE'",
+        help=f"a named design ({named}; for the 3-RPRS paper-W1, paper-W2, paper-W3 are Table 1's and vp is "
+        "paper-W3 with r = 0.12 m, singularity-free on the validation paths), or a design file written by "
+        "'rprs optimize --out FILE', which names its robot",
     )
-    g.add_argument("--r", type=positive, help="platform radius, m (overrides the design's)")
-    g.add_argument("--l", type=positive, help="link length, m")
-    g.add_argument("--d-max", type=positive, help="stroke of the prismatic joints, m")
+    for flag, (v, owners) in variable_flags().items():
+        kind = positive if v.low > 0 else non_negative
+        g.add_argument(
+            flag,
+            dest=_dest(v),
+            type=kind,
+            metavar="M" if v.unit == "m" else "X",
+            help=f"{v.doc or v.name}, {v.unit} ({', '.join(r.title for r in owners)}; overrides the design's)",
+        )
+
+
+def design(args) -> Design:
+    """The Design of --design and --robot (read once per command; a design file's problems are exit 2)."""
+    cached = getattr(args, "resolved_design", None)
+    if cached is not None:
+        return cached
+    from rprs.dynamics.robot import get, robots
+
+    asked = None if getattr(args, "robot", None) is None else get(args.robot)
+    given = getattr(args, "design", None)
+    if given is None:
+        rob = asked or get()
+        found = Design(rob, default_design(rob)) if hasattr(args, "design") else Design(rob)
+    else:
+        owners = [r for r in robots().values() if given in r.designs]
+        if asked is not None and owners and asked not in owners:
+            other = owners[0]
+            raise UsageError(
+                f"--design {given} is a design of the {other.title} (--robot {other.name}), not of the "
+                f"{asked.title} that --robot {asked.name} asks for; the {asked.title}'s are "
+                f"{', '.join(asked.designs) or 'none'}"
+            )
+        if owners:
+            rob = asked or (get() if get() in owners else owners[0])
+            if asked is None and len(owners) > 1 and get() not in owners:
+                raise UsageError(
+                    f"--design {given} names a design of {' and '.join(r.name for r in owners)}: add --robot"
+                )
+            found = Design(rob, given, given=given)
+        else:
+            f = _load(given, asked or get())
+            if asked is not None and f.robot is not asked:
+                raise UsageError(
+                    f"--robot {asked.name} contradicts the design file {given}, which is a {f.robot.title} design "
+                    f"(robot {f.robot.name!r}); drop --robot, or give a design of the {asked.title}"
+                )
+            found = Design(f.robot, None, f, given)
+    args.resolved_design = found
+    return found
+
+
+def _load(given: str, rob):
+    from rprs.dynamics.designfile import DesignFile, DesignFileError
+
+    try:
+        return DesignFile.load(given)
+    except DesignFileError as e:
+        if given.endswith(".json") or "/" in given:
+            raise UsageError(str(e)) from None
+        raise UsageError(
+            f"--design {given!r}: neither a named design of the {rob.title} ({', '.join(rob.designs)}) nor a "
+            f"readable design file ({e})"
+        ) from None
 
 
 def design_file(args):
     """The DesignFile behind --design, or None for a named design."""
-    from rprs.dynamics.designfile import DesignFile, DesignFileError
-    from rprs.dynamics.params import DESIGNS
+    return design(args).file
 
-    if args.design in DESIGNS:
-        return None
-    try:
-        return DesignFile.load(args.design)
-    except DesignFileError as e:
-        if args.design.endswith(".json") or "/" in args.design:
-            raise UsageError(str(e)) from None
-        raise UsageError(
-            f"--design {args.design!r}: neither a named design ({', '.join(DESIGNS)}) nor a readable design file ({e})"
-        ) from None
+
+def design_label(args) -> str:
+    """The design as reports name it: its name or its file, with the variables --NAME changed."""
+    d = design(args)
+    changed = [f"{v.name} = {x:g} {v.unit}" for v, x in _changes(args, d.robot)]
+    return d.label + (f" with {', '.join(changed)}" if changed else "")
+
+
+def _changes(args, rob) -> list:
+    """(Variable, value) of each --NAME given, each a variable of ``rob`` (else a UsageError saying whose it is)."""
+    out = []
+    mine = {v.name for v in rob.variables}
+    for flag, (v, owners) in variable_flags().items():
+        x = getattr(args, _dest(v), None)
+        if x is None:
+            continue
+        if v.name not in mine:
+            theirs = ", ".join(f"--robot {r.name}" for r in owners)
+            flags = ", ".join("--" + w.name.replace("_", "-") for w in rob.variables)
+            raise UsageError(
+                f"{flag} is a design variable of the {' and '.join(r.title for r in owners)} ({theirs}); "
+                f"this design is the {rob.title}'s, whose variables are {flags}"
+            )
+        out.append((next(w for w in rob.variables if w.name == v.name), x))
+    return out
 
 
 def geometry(args):
-    """The Geometry of --design with --r, --l, --d-max applied."""
-    from rprs.dynamics.params import DESIGNS
+    """The geometry of --design with the design variables --NAME (--r, --l, --d-max; --R-b, ...) applied."""
+    import dataclasses
 
-    f = design_file(args)
-    geom = DESIGNS[args.design] if f is None else f.geometry
-    changes = {k: v for k, v in (("r", args.r), ("l", args.l), ("d_max", args.d_max)) if v is not None}
-    return usage(geom.replace, **changes) if changes else geom
+    d = design(args)
+    geom = d.robot.designs[d.name] if d.file is None else d.file.geometry
+    changes = {v.name: x for v, x in _changes(args, d.robot)}
+    if not changes:
+        return geom
+    replace = getattr(geom, "replace", None) or (lambda **kw: dataclasses.replace(geom, **kw))
+    return usage(replace, **changes)
 
 
 def limits(args):
-    from rprs.dynamics.params import ReachLimits
+    """The reach limits of the design file, else the robot's defaults (SPEC's)."""
+    d = design(args)
+    return d.robot.limits() if d.file is None else d.file.limits
 
-    f = design_file(args)
-    return ReachLimits() if f is None else f.limits
+
+# Units of reach limits in reports, by name; angles (rad) are shown in deg.
+LIMIT_FIELD_UNITS = {"s_min": "", "buildable_gap": "m", "clearance": "m", "rho_min": "m", "stroke_reserve": "m"}
+
+
+def _limit_shown(name: str, v: float) -> str:
+    unit = LIMIT_FIELD_UNITS.get(name)
+    if unit is None:  # the others are angles: phi_min, phi_max, ujoint_max, sjoint_max
+        return f"{math.degrees(v):.6g} deg"
+    return f"{v:.6g} {unit}".rstrip()
 
 
 def limits_line(lim) -> str | None:
     """One line naming the reach limits that are not SPEC's defaults, each beside its default; None if all are."""
-    from rprs.dynamics.params import ReachLimits
-
     changed = lim.changed()
     if not changed:
         return None
-    default = ReachLimits()
-
-    def shown(name, v):
-        if name.startswith("phi"):
-            return f"{math.degrees(v):.6g} deg"
-        return f"{v:.6g} m" if name in ("rho_min", "stroke_reserve") else f"{v:.6g}"
-
-    parts = [f"{k} = {shown(k, v)} (default {shown(k, getattr(default, k))})" for k, v in changed.items()]
+    default = type(lim)()
+    parts = [f"{k} = {_limit_shown(k, v)} (default {_limit_shown(k, getattr(default, k))})" for k, v in changed.items()]
     return "reach limits, not the defaults: " + ", ".join(parts)
 
 
 def inertia(args):
-    """The inertias of --design (Table 2 for a named design); with --estimate-scale, its belief is checked too."""
-    from rprs.dynamics.params import TABLE2
-
-    f = design_file(args)
-    ine = TABLE2 if f is None or f.inertia is None else f.inertia
+    """The inertias of --design (the robot's defaults, Table 2 for the 3-RPRS, for a named design); with
+    --estimate-scale, its belief is checked too."""
+    d = design(args)
+    ine = d.robot.inertia() if d.file is None or d.file.inertia is None else d.file.inertia
     k = getattr(args, "estimate_scale", None)
     if k is not None:
         try:
@@ -275,6 +424,37 @@ def add_path(p, required: bool = False, multiple: bool = False) -> None:
         type=non_negative,
         help="multiply the circle's orientation amplitudes (default 1; SPEC uses 0.2 on vp)",
     )
+    add_shift(p)
+
+
+def default_shift_z(rob) -> float:
+    """m in z that SPEC's paths are raised by for this robot (its ``path_shift_z``)."""
+    return float(rob.path_shift_z)
+
+
+def add_shift(p) -> None:
+    from rprs.dynamics.robot import robots
+
+    shown = ", ".join(f"{name} {default_shift_z(r):g} m" for name, r in robots().items())
+    p.add_argument(
+        "--shift-z",
+        type=finite,
+        metavar="M",
+        help=f"raise SPEC's circle and polygon by this much in z, m (default the robot's: {shown}; SPEC "
+        "section 10 sets the 6-UPS's paths 0.30 m above section 6's); trajectory files are taken as they are",
+    )
+
+
+def shift_z(args) -> float:
+    """The z shift of --path: --shift-z, else the robot's; a --shift-z without --path is refused."""
+    given = getattr(args, "shift_z", None)
+    if given is None:
+        return default_shift_z(robot(args))
+    if not getattr(args, "path", None):
+        raise UsageError(
+            "--shift-z moves SPEC's circle and polygon; use it with --path (a trajectory file is taken as it is)"
+        )
+    return given
 
 
 def circle_options(args) -> None:
@@ -314,22 +494,33 @@ def read_file(read, flag: str, path):
 def reference_path(args, duration=None):
     """The path a command follows: --trajectory FILE, else the --path named (with --omega, --orientation-scale)."""
     circle_options(args)
+    shift_z(args)  # a --shift-z without --path is refused
     if trajectory_file(args) is not None:
         return read_trajectory(args.trajectory)
     return make_path(args.path, args, duration)
 
 
 def make_path(name: str, args, duration=None):
-    from rprs.dynamics.paths import path
+    """SPEC's path of that name (with --omega, --orientation-scale), raised by the robot's z shift (--shift-z)."""
+    from rprs.dynamics.paths import shifted
+    from rprs.dynamics.trajectory import path_named as path
 
-    omega = 0.1 if args.omega is None else args.omega
-    scale = 1.0 if args.orientation_scale is None else args.orientation_scale
-    return usage(path, name, omega, scale, duration)
+    omega = getattr(args, "omega", None)
+    scale = getattr(args, "orientation_scale", None)
+    made = usage(path, name, 0.1 if omega is None else omega, 1.0 if scale is None else scale, duration)
+    return usage(shifted, made, shift_z(args))
 
 
 def add_task(p, what: str) -> None:
     w = p.add_mutually_exclusive_group(required=True)
-    w.add_argument("--workspace", choices=["W1", "W2", "W3"], help="Table 1's workspaces")
+    w.add_argument(
+        "--workspace",
+        choices=workspace_names(),
+        metavar="NAME",
+        help="a named workspace of the robot ("
+        + "; ".join(f"{r.title}: {', '.join(r.workspaces)}" for r in all_robots() if r.workspaces)
+        + "; W1-W3 are Table 1's, S1 is SPEC section 10's box, held at its orientations)",
+    )
     w.add_argument(
         "--box",
         nargs=6,
@@ -354,6 +545,19 @@ def add_task(p, what: str) -> None:
     p.add_argument(
         "--orientation-scale", type=non_negative, help="multiply the circle's orientation amplitudes (default 1)"
     )
+    add_shift(p)
+
+
+def all_robots() -> list:
+    """Every robot of the registry (``rprs.dynamics.robot.robots()``), in its order."""
+    from rprs.dynamics.robot import robots
+
+    return list(robots().values())
+
+
+def workspace_names() -> list[str]:
+    """Every robot's named workspaces, for --workspace's choices (each command checks that it is its robot's)."""
+    return list(dict.fromkeys(name for r in all_robots() for name in r.workspaces))
 
 
 def read_poses(path):
@@ -363,11 +567,19 @@ def read_poses(path):
 
 
 def box(args):
-    from rprs.dynamics.params import Box, workspace
+    """The Box of --box, or the robot's workspace --workspace (a UsageError naming whose it is otherwise)."""
+    from rprs.dynamics.params import Box
 
     if args.box is not None:
         return usage(lambda: Box(*args.box))
-    return workspace(args.workspace)
+    rob = robot(args)
+    if args.workspace not in rob.workspaces:
+        owners = [r for r in all_robots() if args.workspace in r.workspaces]
+        whose = f" is the {owners[0].title}'s (--robot {owners[0].name})" if owners else " is not a named workspace"
+        raise UsageError(
+            f"--workspace {args.workspace}{whose}; the {rob.title}'s are {', '.join(rob.workspaces) or 'none'}"
+        )
+    return rob.workspaces[args.workspace]
 
 
 def task(args, orientations=None, timed_poses: str | None = None):
@@ -378,6 +590,7 @@ def task(args, orientations=None, timed_poses: str | None = None):
     """
     from rprs.design.task import BoxTask, PathTask, PoseTask, UnionTask
 
+    shift_z(args)  # a --shift-z without --path is refused
     if args.path:
         circle_options(args)
         if len(set(args.path)) != len(args.path):
@@ -399,7 +612,28 @@ def task(args, orientations=None, timed_poses: str | None = None):
         if poses.shape[1] == 7 and timed_poses is not None:
             raise UsageError(f"--poses {args.poses}: {timed_poses}")
         return PoseTask(poses[:, -6:], name=str(args.poses))
+    held = workspace_orientations(args)
+    if held is not None:
+        if orientations is not None:
+            raise UsageError(
+                f"--workspace {args.workspace} is held at its own orientations ({held_text(args)}); give a --box "
+                "to hold other ones"
+            )
+        orientations = held
     return BoxTask(box(args), orientations)
+
+
+def workspace_orientations(args):
+    """The orientations a named workspace is held at, rows of [alpha, beta, gamma] (rad), or None (level only)."""
+    if getattr(args, "workspace", None) is None:
+        return None
+    return robot(args).workspace_orientations(args.workspace)
+
+
+def held_text(args) -> str:
+    held = workspace_orientations(args)
+    names = ("alpha", "beta", "gamma")
+    return ", ".join(f"{n} within +-{math.degrees(float(abs(held[:, k]).max())):g} deg" for k, n in enumerate(names))
 
 
 # ----------------------------------------------------------------------------- output
@@ -415,7 +649,7 @@ PRINTED: dict = {"json": False, "object": None, "said": None}
 def emit(args, payload: dict, text: str, reasons: dict | None = None) -> None:
     """The payload as strict JSON with --json (printed by main when the command ends), else print the text."""
     if getattr(args, "json", False):
-        from rprs.jsonout import strict
+        from rprs.util.jsonout import strict
 
         PRINTED["object"] = strict(payload, reasons)
         PRINTED["json"] = True
@@ -435,11 +669,11 @@ def write_out(args, save, succeeded: bool, payload: dict, lines: list, key: str)
 
     A result that succeeded goes to --out ("wrote ..." in ``lines``, the path as ``payload[key]``). One
     that did not (a design that is not certified) never replaces what is at --out: it goes beside it,
-    under ``rprs.files.incomplete_name``, as ``payload["incomplete_" + key]``, and stderr says so.
+    under ``rprs.util.files.incomplete_name``, as ``payload["incomplete_" + key]``, and stderr says so.
     When the write fails (a full disk), the payload comes out with "ok": false and the error, and the
     exit code (3) is returned; else None.
     """
-    from rprs.files import incomplete_name
+    from rprs.util.files import incomplete_name
 
     target = args.out if succeeded else incomplete_name(args.out)
     try:
@@ -483,13 +717,13 @@ def pose_si(values):
 
 
 def check_out_dir(path) -> None:
-    from rprs.files import check_writable_dir
+    from rprs.util.files import check_writable_dir
 
     usage(check_writable_dir, path)
 
 
 def check_out_file(path) -> None:
-    from rprs.files import check_writable_file
+    from rprs.util.files import check_writable_file
 
     usage(check_writable_file, path)
 

@@ -59,6 +59,7 @@ def add(sub) -> None:
         help="the path of the recorded reference run (default polygon)",
     )
     w.add_argument("--trajectory", metavar="FILE", help="record the reference run along " + c.TRAJECTORY_HELP)
+    c.add_shift(p)
     p.add_argument(
         "--steps",
         type=c.count,
@@ -94,12 +95,15 @@ def gains(args):
     return c.usage(Gains, **dict(zip(names, args.gains)))
 
 
-def _reference(args) -> str:
-    """The recorded run's path: a name (circle, polygon) or a trajectory file, checked now (exit 2 if bad)."""
+def _reference(args):
+    """The recorded run's path: SPEC's circle or polygon (default), raised by the robot's z shift (--shift-z),
+    or a trajectory file, read now (exit 2 if bad)."""
     if args.trajectory is None:
-        return args.path or "polygon"
-    c.read_trajectory(args.trajectory)
-    return str(args.trajectory)
+        args.path = args.path or "polygon"
+        return c.make_path(args.path, args)
+    c.shift_z(args)  # a --shift-z with a trajectory file is refused
+    c.read_trajectory(args.trajectory)  # read now, so that a bad file is exit 2 before anything is generated
+    return str(args.trajectory)  # the export reads it by the name the user gave, which its manifest records
 
 
 def _first_missing(path: Path) -> Path | None:
@@ -129,8 +133,9 @@ def _remove_created(out: Path, first: Path | None) -> None:
 def run(args) -> int:
     from pathlib import Path
 
-    from rprs.control.export import RecordError, check_export_dir, check_steps, export_controller
-    from rprs.dynamics import kinematics as kin
+    from rprs.control.export import check_export_dir, check_steps, export_controller
+    from rprs.control.recording import RecordError
+    from rprs.dynamics.pose import ReachError
 
     g = gains(args)
     if not 1e-6 <= args.ts <= 0.1:
@@ -139,8 +144,8 @@ def run(args) -> int:
     geom = c.geometry(args)
     out = Path(args.out)
     first = _first_missing(out)
-    changed = [f"{k} = {v:g} m" for k, v in (("r", args.r), ("l", args.l), ("d_max", args.d_max)) if v is not None]
-    design = str(args.design) + (f" with {', '.join(changed)}" if changed else "")
+    design = c.design_label(args)
+    reference = _reference(args)
     try:
         c.check_out_dir(args.out)  # before anything is generated
         c.usage(check_export_dir, args.out)
@@ -153,10 +158,10 @@ def run(args) -> int:
             gains=g,
             Ts=args.ts,
             design=design,
-            path=_reference(args),
+            path=reference,
             steps=args.steps,
         )
-    except kin.ReachError as e:
+    except ReachError as e:
         _remove_created(out, first)
         return c.fail(
             args,

@@ -26,9 +26,11 @@ def add(sub) -> None:
     p.add_argument("--payload", type=c.payload, help=c.PAYLOAD_HELP)
     p.add_argument(
         "--formulation",
-        choices=["leg-space", "newton-euler", "lagrange"],
-        default="leg-space",
-        help="which formulation to evaluate (all three agree to 1e-9)",
+        choices=list(dict.fromkeys(f for r in c.all_robots() for f in r.formulations)),
+        help="which formulation to evaluate (default the robot's fastest; they agree to 1e-9): "
+        + "; ".join(
+            f"{r.title}: {', '.join(r.formulations)} (default {r.default_formulation})" for r in c.all_robots()
+        ),
     )
     p.add_argument(
         "--compiled",
@@ -41,10 +43,10 @@ def add(sub) -> None:
     p = sub.add_parser(
         "effort",
         help="peak and RMS actuator efforts along a path, a trajectory file or a pose list",
-        description="rho(t) = J^-T (M mu_ddot + C mu_dot + g) of the nominal plant (Table 2's "
-        "inertias, or the design file's, with its payload; no friction unless asked) at the control period, "
-        "from the path's analytic derivatives. Prints peak_rho and rms_rho per joint "
-        "(rotary N m x 3, then prismatic N x 3, in q's order) and the time of each "
+        description="rho(t) = J^-T (M mu_ddot + C mu_dot + g) of the nominal plant (the robot's own "
+        "inertias, Table 2's for the 3-RPRS, or the design file's, with its payload; no friction unless asked) "
+        "at the control period, from the path's analytic derivatives. Prints peak_rho and rms_rho per joint "
+        "in q's order (N m for a revolute joint, N for a prismatic one) and the time of each "
         "peak. Exits 1, naming the first time and limit, where the design cannot "
         "reach the task.",
     )
@@ -59,6 +61,7 @@ def add(sub) -> None:
     )
     p.add_argument("--omega", type=c.positive, help="circle frequency, rad/s (default 0.1)")
     p.add_argument("--orientation-scale", type=c.non_negative, help="circle orientation amplitudes x this")
+    c.add_shift(p)
     p.add_argument("--payload", type=c.payload, help=c.PAYLOAD_HELP)
     p.add_argument("--friction", action="store_true", help="add SPEC's joint friction (off by default)")
     c.add_design(p)
@@ -68,15 +71,19 @@ def add(sub) -> None:
 def model(args) -> int:
     import numpy as np
 
-    from rprs.dynamics import kinematics as kin
     from rprs.dynamics.equations import model as build
+    from rprs.dynamics.pose import ReachError
 
-    geom = c.geometry(args)
+    rob, geom = c.robot(args), c.geometry(args)
+    if args.formulation is not None and args.formulation not in rob.formulations:
+        raise c.UsageError(
+            f"--formulation {args.formulation}: the {rob.title}'s formulations are {', '.join(rob.formulations)}"
+        )
     mu = c.pose_si(args.pose)
     dmu = np.r_[np.asarray(args.velocity[:3]), np.asarray(args.velocity[3:]) * c.DEG]
-    try:
-        kin.require_reachable(mu, geom, c.limits(args))
-    except kin.ReachError as e:
+    report = rob.check_pose(mu, geom, c.limits(args))
+    if report.violations:
+        e = ReachError(report.violations, mu)
         return c.fail(
             args,
             {"violations": [v.as_dict() for v in e.violations]},
@@ -100,18 +107,24 @@ def model(args) -> int:
     return c.OK
 
 
+def effort_names(rob) -> tuple[str, ...]:
+    """The joints' columns in effort tables (the 3-RPRS's th1..d3, as they were)."""
+    return tuple(j.column for j in rob.joints)
+
+
 def _first_unreachable(samples, geom, limits):
     """(index, message) of the first sample that breaks a reach limit, or None."""
     import numpy as np
 
-    from rprs.dynamics import kinematics as kin
+    from rprs.dynamics.robot import robot_of
 
-    w = kin.worst_margin(kin.margins(samples.mu, geom, limits))
+    rob = robot_of(geom)
+    w = rob.worst_margin(rob.margins(samples.mu, geom, limits))
     bad = np.logical_or.reduce([v < 0 for v in w.values()])
     if not bad.any():
         return None
     k = int(np.argmax(bad))
-    report = kin.check_pose(samples.mu[k], geom, limits)
+    report = rob.check_pose(samples.mu[k], geom, limits)
     return k, "; ".join(str(v) for v in report.violations)
 
 
@@ -121,7 +134,7 @@ def effort(args) -> int:
     from rprs.dynamics.effort import TS, Efforts, check_pose_table, efforts, path_chunks, pose_chunks
     from rprs.dynamics.params import Friction
 
-    geom, lim = c.geometry(args), c.limits(args)
+    rob, geom, lim = c.robot(args), c.geometry(args), c.limits(args)
     if args.path is not None or args.trajectory is not None:
         reference = c.reference_path(args)
         # A piece at a time, so that memory stays bounded however long the task.
@@ -130,6 +143,7 @@ def effort(args) -> int:
     else:
         if args.omega is not None or args.orientation_scale is not None:
             raise c.UsageError("--omega and --orientation-scale shape the circle; they have no effect with --poses")
+        c.shift_z(args)  # a --shift-z without --path is refused
         try:
             table = check_pose_table(c.read_poses(args.poses))
             pieces = pose_chunks(table)
@@ -159,15 +173,19 @@ def effort(args) -> int:
     res = Efforts.merge(parts, counts)
     n = sum(counts)
     peak, when, rms = res.peak[0], res.peak_time[0], res.rms[0]
-    names = ("th1", "th2", "th3", "d1", "d2", "d3")
+    names = effort_names(rob)
+    kinds = set(rob.kinds)
+    torque = float(res.peak_torque[0]) if "revolute" in kinds else None
+    force = float(res.peak_force[0]) if "prismatic" in kinds else None
     payload = {
+        "robot": rob.name,
         "peak_rho": peak.tolist(),
         "peak_time": when.tolist() if timed else None,
         "rms_rho": rms.tolist(),
-        "peak_torque_Nm": float(res.peak_torque[0]),
-        "peak_force_N": float(res.peak_force[0]),
+        "peak_torque_Nm": torque,
+        "peak_force_N": force,
         "joints": list(names),
-        "units": ["N m"] * 3 + ["N"] * 3,
+        "units": [j.effort_unit for j in rob.joints],
         "samples": n,
         "sample_period_s": TS if timed else None,
         "feasible": True,
@@ -177,6 +195,9 @@ def effort(args) -> int:
         payload["peak_time_null_reason"] = payload["sample_period_s_null_reason"] = (
             "the task has no time: the file has no T column, so its poses are held still, one after another"
         )
+    for key, kind in (("peak_torque_Nm", "revolute"), ("peak_force_N", "prismatic")):
+        if payload[key] is None:
+            payload[f"{key}_null_reason"] = f"the {rob.title} has no {kind} joint"
     lines = [
         f"efforts along {what}, {n} samples"
         + (f" (every {TS * 1e3:g} ms and at each pose's time)" if timed and args.poses is not None else "")
@@ -185,7 +206,9 @@ def effort(args) -> int:
     ]
     at = [f"{w:12.3f}" if timed else f"{'-':>12s}" for w in when]
     lines += [f"  {n:5s} {p:14.6g} {w} {r:12.6g}" for n, p, w, r in zip(names, peak, at, rms)]
-    lines.append(f"peak torque {res.peak_torque[0]:.6g} N m, peak force {res.peak_force[0]:.6g} N")
+    peaks = [f"peak torque {torque:.6g} N m" if torque is not None else None]
+    peaks.append(f"peak force {force:.6g} N" if force is not None else None)
+    lines.append(", ".join(p for p in peaks if p))
     # Every sample passed the reach check (s >= s_min > 0), so J is regular: a non-finite effort is an overflow.
     overflow = "the efforts overflow a double (J is regular: every sample keeps s >= s_min)"
     if not (np.isfinite(peak).all() and np.isfinite(rms).all()):

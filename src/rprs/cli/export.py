@@ -22,7 +22,7 @@ def add(sub) -> None:
 
 def run(args) -> int:
     from rprs.control.mujoco_plant import compile_mjcf, export_mjcf
-    from rprs.files import write_text
+    from rprs.util.files import write_text
 
     geom = c.geometry(args)
     c.check_out_file(args.out)

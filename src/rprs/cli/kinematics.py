@@ -12,8 +12,8 @@ def add(sub) -> None:
     p = sub.add_parser(
         "ik",
         help="inverse kinematics of a pose, with the margin to every reach limit",
-        description="Joints q = [th1 th2 th3 d1 d2 d3] of a pose, and its reach margins. "
-        "Exits 1 when the pose breaks a limit.",
+        description="Joints q of a pose (the 3-RPRS's [th1 th2 th3 d1 d2 d3], the 6-UPS's leg lengths "
+        "[L1 ... L6]), and its reach margins. Exits 1 when the pose breaks a limit.",
     )
     p.add_argument(
         "--pose",
@@ -29,23 +29,27 @@ def add(sub) -> None:
     p = sub.add_parser(
         "fk",
         help="forward kinematics: the pose for given joints, and its assembly mode",
-        description="Pose with IK(pose) = q. By default the working mode: links leaning inward "
-        "and above their revolute joints, platform upright, on the home side of the "
-        "forward singularity. --joints-file follows a whole joint log.",
+        description="Pose with IK(pose) = q. For the 3-RPRS by default the working mode: links leaning "
+        "inward and above their revolute joints, platform upright, on the home side of the "
+        "forward singularity (--mode, --all). For a robot without closed-form modes (the 6-UPS) "
+        "Newton's method from --start (default the home pose). --joints-file follows a whole joint log.",
     )
     j = p.add_mutually_exclusive_group(required=True)
     j.add_argument(
         "--joints",
         nargs=6,
         type=c.finite,
-        metavar=("TH1", "TH2", "TH3", "D1", "D2", "D3"),
-        help="arm angles in deg, strokes in m",
+        metavar=("Q1", "Q2", "Q3", "Q4", "Q5", "Q6"),
+        help="the joints in the robot's order, revolute ones in deg, prismatic ones in m ("
+        + "; ".join(f"{r.title}: {_joints_text(r)}" for r in c.all_robots())
+        + ")",
     )
     j.add_argument(
         "--joints-file",
         metavar="FILE.csv",
-        help="a joint log: six columns TH1 TH2 TH3 D1 D2 D3 (deg, m) named in a header row (any order), "
-        "one row per sample; followed sample by sample",
+        help="a joint log: the six joints (deg, m) as columns named in a header row (any order), one row per "
+        "sample (" + "; ".join(f"{r.title}: {' '.join(joint_columns(r))}" for r in c.all_robots()) + "); followed "
+        "sample by sample",
     )
     p.add_argument(
         "--start",
@@ -57,11 +61,10 @@ def add(sub) -> None:
     p.add_argument(
         "--mode",
         choices=["working", "any"],
-        default="working",
-        help="which assembly modes to admit (with --joints-file: where the log starts or resumes after "
-        "a failed sample; the log is then followed through any mode change, and each is reported)",
+        help="3-RPRS: which assembly modes to admit (default working; with --joints-file: where the log starts "
+        "or resumes after a failed sample; the log is then followed through any mode change, and each is reported)",
     )
-    p.add_argument("--all", action="store_true", help="list every assembly mode")
+    p.add_argument("--all", action="store_true", help="3-RPRS: list every assembly mode")
     p.add_argument(
         "--out",
         metavar="POSES.csv",
@@ -75,9 +78,10 @@ def add(sub) -> None:
     p = sub.add_parser(
         "reach",
         help="certify that a workspace, a path or a pose list meets every reach limit",
-        description="A box: exact elevation, clearance and stroke over it, and a dense, refined "
-        "scan for the forward-singularity margin. A path: dense samples (10 ms), "
-        "every local minimum of every margin refined, and every crossing of the "
+        description="A box: the limits the robot has in closed form exactly (the 3-RPRS's elevation, "
+        "clearance and stroke), and every other one (the 3-RPRS's forward-singularity margin, every "
+        "limit of the 6-UPS) by a dense scan refined at its local minima. A path: dense samples "
+        "(10 ms), every local minimum of every margin refined, and every crossing of the "
         "forward singularity. Exits 0 when feasible, 1 when not.",
     )
     c.add_task(p, "certify")
@@ -92,13 +96,66 @@ def add(sub) -> None:
     p.set_defaults(run=reach)
 
 
-def ik(args) -> int:
-    from rprs.dynamics import kinematics as kin
+# Per-leg quantities of a robot's pose report that ik prints, when the report has them: (attribute, label, unit).
+PER_LEG = (
+    ("phi", "elevation phi", "deg"),
+    ("rho", "axis distance rho", "m"),
+    ("ujoint", "universal-joint angle to e_z", "deg"),
+    ("sjoint", "spherical-joint angle to R e_z", "deg"),
+)
 
+
+def _joints_text(rob) -> str:
+    groups = joint_groups(rob)
+    return ", ".join(f"{' '.join(rob.joints[i].name for i in idx)} ({unit})" for _, unit, idx in groups)
+
+
+def joint_groups(rob) -> list[tuple[str, str, list[int]]]:
+    """The joints in runs of one kind: (label, unit shown, indices), e.g. ("theta", "deg", [0, 1, 2])."""
+    out: list[tuple[str, str, list[int]]] = []
+    for i, j in enumerate(rob.joints):
+        unit = "deg" if j.kind == "revolute" else j.unit
+        label = j.name.rstrip("0123456789") or j.name
+        if out and out[-1][0] == label and out[-1][1] == unit:
+            out[-1][2].append(i)
+        else:
+            out.append((label, unit, [i]))
+    return out
+
+
+def joint_lines(rob, q) -> list[str]:
+    """q as text, one line per run of joints of one kind (revolute in deg, prismatic in m)."""
+    groups = joint_groups(rob)
+    heads = [f"{label} ({unit}):" for label, unit, _ in groups]
+    width = max(len(h) for h in heads)
+    return [
+        f"{h.ljust(width)} {(c.fmt_deg if unit == 'deg' else c.fmt_len)(q[idx])}"
+        for h, (_, unit, idx) in zip(heads, groups)
+    ]
+
+
+def joints_si(rob, values):
+    """Joints as given on the command line (revolute in deg, prismatic in m) -> SI."""
+    import numpy as np
+
+    return np.array([v * c.DEG if j.kind == "revolute" else v for v, j in zip(values, rob.joints)], dtype=float)
+
+
+def joint_columns(rob) -> tuple[str, ...]:
+    """The joint-log columns: each joint's column in capitals (the 3-RPRS's TH1..D3, as they were)."""
+    return tuple(j.column.upper() for j in rob.joints)
+
+
+def ik(args) -> int:
+    from rprs.dynamics.pose import ReachError
+
+    rob = c.robot(args)
     geom, lim = c.geometry(args), c.limits(args)
     mu = c.pose_si(args.pose)
-    report = kin.check_pose(mu, geom, lim)
+    report = rob.check_pose(mu, geom, lim)
     payload = {
+        "robot": rob.name,
+        "joints": [j.name for j in rob.joints],
         "q": report.q.tolist(),
         "reachable": report.reachable,
         "defined": report.defined.tolist(),
@@ -106,46 +163,64 @@ def ik(args) -> int:
         "s": report.s,
         "violations": [v.as_dict() for v in report.violations],
     }
-    undefined = [f"leg {i + 1}" for i, ok in enumerate(report.defined) if not ok]
+    undefined = [i + 1 for i, ok in enumerate(report.defined) if not ok]
+    said = [str(v) for v in report.violations if v.leg in undefined]
     why = (
-        f"undefined at {', '.join(undefined)}: the link cannot reach or the joint is on the axis"
+        f"the IK is undefined at leg {', '.join(map(str, undefined))}" + (f": {'; '.join(said)}" if said else "")
         if undefined
         else "no finite value exists"
     )
     s_text = f"{report.s:.4f}" if math.isfinite(report.s) else "undefined"
+    per_leg = [
+        f"{label} ({unit}): {(c.fmt_deg if unit == 'deg' else c.fmt_len)(getattr(report, name))}"
+        for name, label, unit in PER_LEG
+        if hasattr(report, name)
+    ]
     text = "\n".join(
-        [
-            f"theta (deg): {c.fmt_deg(report.q[:3])}",
-            f"d (m):       {c.fmt_len(report.q[3:])}",
-            f"elevation phi (deg): {c.fmt_deg(report.phi)}",
-            f"axis distance rho (m): {c.fmt_len(report.rho)}",
+        joint_lines(rob, report.q)
+        + per_leg
+        + [
             f"singularity measure s = {s_text} (limit {lim.s_min:g})",
             "reachable" if report.reachable else "UNREACHABLE",
         ]
     )
     c.emit(args, payload, text, reasons={"s": why, "margins": why})
     if not report.reachable:
-        c.say(args, str(kin.ReachError(report.violations)))
+        c.say(args, str(ReachError(report.violations)))
         return c.CANNOT
     return c.OK
 
 
+def _has_modes(rob) -> bool:
+    """Whether the robot's FK has closed-form assembly modes (the 3-RPRS's ``forward_kinematics``): --mode, --all
+    and the mode-following joint log; other robots' FK is Newton's method from a start pose (``robot.fk``)."""
+    return rob.fk_modes
+
+
 def fk(args) -> int:
-    import numpy as np
-
-    from rprs.dynamics import forward_kinematics as fkin
-
+    rob = c.robot(args)
     geom = c.geometry(args)
+    if not _has_modes(rob) and (args.all or args.mode is not None):
+        flag = "--all" if args.all else "--mode"
+        raise c.UsageError(
+            f"{flag} chooses among the 3-RPRS's assembly modes; the {rob.title}'s FK is Newton's method from "
+            "--start (default its home pose)"
+        )
+    mode = args.mode or "working"
     if args.joints_file is not None:
-        return _fk_track(args, geom)
+        return _fk_track(args, rob, geom, mode)
     if args.out is not None:
         raise c.UsageError("--out goes with --joints-file")
-    q = np.r_[np.asarray(args.joints[:3]) * c.DEG, args.joints[3:]]
+    q = joints_si(rob, args.joints)
     start = None if args.start is None else c.pose_si(args.start)
-    if args.all and (args.start is not None or args.mode != "working"):
+    if not _has_modes(rob):
+        return _fk_newton(args, rob, geom, q, start)
+    from rprs.dynamics import forward_kinematics as fkin
+
+    if args.all and (args.start is not None or args.mode is not None):
         raise c.UsageError("--all lists every mode; --start and --mode choose one and have no effect with it")
     try:
-        solutions = fkin.fk_all(q, geom) if args.all else [fkin.fk(q, geom, start=start, mode=args.mode)]
+        solutions = fkin.fk_all(q, geom) if args.all else [fkin.fk(q, geom, start=start, mode=mode)]
     except fkin.FKError as e:
         return c.fail(args, {"joints": q.tolist()}, str(e))
     if not solutions:
@@ -156,12 +231,12 @@ def fk(args) -> int:
         )
     lines = []
     for s in solutions:
-        mode = s.mode
+        m = s.mode
         lines.append(f"pose: P = ({c.fmt_len(s.pose[:3])}) m, angles = ({c.fmt_deg(s.pose[3:])}) deg")
         lines.append(
-            f"  mode: lean {mode.lean}, elevation {mode.elevation}, det J sign {mode.det_sign:+d}, "
-            f"{'working side' if mode.working_side else 'beyond the forward singularity'}, "
-            f"{'upright' if mode.upright else 'flipped'}{' (working mode)' if mode.working else ''}"
+            f"  mode: lean {m.lean}, elevation {m.elevation}, det J sign {m.det_sign:+d}, "
+            f"{'working side' if m.working_side else 'beyond the forward singularity'}, "
+            f"{'upright' if m.upright else 'flipped'}{' (working mode)' if m.working else ''}"
         )
     payload: dict[str, Any]
     if args.all:
@@ -180,35 +255,87 @@ def fk(args) -> int:
     return c.OK
 
 
-def _fk_track(args, geom) -> int:
+def _fk_newton(args, rob, geom, q, start) -> int:
+    """One pose by the robot's own FK (Newton from ``start``, default its home pose): exit 1 when it finds none."""
     import numpy as np
 
-    from rprs.dynamics import forward_kinematics as fkin
+    try:
+        sol = rob.fk(q, geom, start=start)
+    except ValueError as e:  # the robot's FKError: lengths outside travel, a singular J, no convergence
+        return c.fail(args, {"joints": q.tolist()}, str(e))
+    mu = np.asarray(sol.mu, dtype=float)
+    payload = {"robot": rob.name, "pose": mu.tolist(), "residual": float(sol.residual)}
+    for key in ("iterations", "s"):
+        if hasattr(sol, key):
+            payload[key] = getattr(sol, key)
+    lines = [f"pose: P = ({c.fmt_len(mu[:3])}) m, angles = ({c.fmt_deg(mu[3:])}) deg"]
+    lines.append(
+        f"  residual max |IK(pose) - q| = {payload['residual']:.3g}"
+        + (f", {payload['iterations']} Newton steps" if "iterations" in payload else "")
+        + (f", s = {payload['s']:.4f}" if "s" in payload else "")
+    )
+    c.emit(args, payload, "\n".join(lines))
+    return c.OK
+
+
+class _NewtonTrack:
+    """A joint log followed by the robot's own FK, each sample from the last pose found (the first from --start)."""
+
+    def __init__(self, rob, geom, Q, start):
+        import numpy as np
+
+        self.poses = np.full((len(Q), 6), np.nan)
+        self.failed: list[int] = []
+        prev = start
+        for k, q in enumerate(Q):
+            try:
+                sol = rob.fk(q, geom, start=prev)
+            except ValueError:
+                self.failed.append(k)
+                continue
+            self.poses[k] = prev = np.asarray(sol.mu, dtype=float)
+        self.s = np.full(len(Q), np.nan)
+        ok = np.isfinite(self.poses).all(axis=1)
+        if ok.any():
+            self.s[ok] = rob.singularity_measure(self.poses[ok], geom)
+
+
+def _fk_track(args, rob, geom, mode) -> int:
+    import numpy as np
+
     from rprs.dynamics.paths import read_table
 
     if args.all:
         raise c.UsageError("--all goes with --joints; a joint log is followed in one mode")
     if args.out is not None:
         c.check_out_file(args.out)
-    table = c.read_file(
-        lambda f: read_table(f, ("TH1", "TH2", "TH3", "D1", "D2", "D3")), "--joints-file", args.joints_file
-    )
-    Q = np.c_[table[:, :3] * c.DEG, table[:, 3:]]
+    columns = joint_columns(rob)
+    table = c.read_file(lambda f: read_table(f, columns), "--joints-file", args.joints_file)
+    Q = np.array([joints_si(rob, row) for row in table]).reshape(-1, 6)
     start = None if args.start is None else c.pose_si(args.start)
-    track = fkin.fk_track(Q, geom, start=start, mode=args.mode)
-    payload = {  # arrays as they are: only --json turns them into lists (rprs.jsonout, in one step)
-        "poses": track.poses,
-        "mode_changes": track.mode_changes,
-        "failed": track.failed,
-        "samples": len(Q),
-        "s": track.s,
-        "modes": [{"sample": k, "mode": m.as_dict()} for k, m in track.modes],
-        "full_searches": track.full_searches,
-    }
+    payload: dict[str, Any]
+    if _has_modes(rob):
+        from rprs.dynamics import forward_kinematics as fkin
+
+        track = fkin.fk_track(Q, geom, start=start, mode=mode)
+        payload = {  # arrays as they are: only --json turns them into lists (rprs.util.jsonout, in one step)
+            "poses": track.poses,
+            "mode_changes": track.mode_changes,
+            "failed": track.failed,
+            "samples": len(Q),
+            "s": track.s,
+            "modes": [{"sample": k, "mode": m.as_dict()} for k, m in track.modes],
+            "full_searches": track.full_searches,
+        }
+        changes = track.mode_changes
+    else:
+        track = _NewtonTrack(rob, geom, Q, start)
+        payload = {"robot": rob.name, "poses": track.poses, "failed": track.failed, "samples": len(Q), "s": track.s}
+        changes = None
     written = None
     if args.out is not None:
         from rprs.dynamics.paths import POSE_COLUMNS, write_table
-        from rprs.files import incomplete_name
+        from rprs.util.files import incomplete_name
 
         # A failed sample has no pose (NaN): its fields are empty. A run with one never replaces a result.
         written = incomplete_name(args.out) if track.failed else args.out
@@ -217,13 +344,12 @@ def _fk_track(args, geom) -> int:
         write_table(written, POSE_COLUMNS, rows)
         payload["csv"] = str(written)
     text = [
-        f"{len(Q)} samples: {len(Q) - len(track.failed)} solved, {len(track.failed)} failed, "
-        f"{len(track.mode_changes)} assembly-mode changes"
+        f"{len(Q)} samples: {len(Q) - len(track.failed)} solved, {len(track.failed)} failed"
+        + ("" if changes is None else f", {len(changes)} assembly-mode changes")
     ]
-    if track.mode_changes:
+    if changes:
         text.append(
-            f"mode changes at samples {', '.join(map(str, track.mode_changes[:20]))}"
-            + (" ..." if len(track.mode_changes) > 20 else "")
+            f"mode changes at samples {', '.join(map(str, changes[:20]))}" + (" ..." if len(changes) > 20 else "")
         )
     if track.failed:
         text.append(
@@ -231,10 +357,16 @@ def _fk_track(args, geom) -> int:
         )
     if written is not None:
         text.append(f"wrote {written}")
-    why = (
-        "no pose at the failed samples: joints outside the strokes, legs that cannot close the platform, or "
-        "no pose in the asked mode where the log starts or resumes"
-    )
+    if changes is None:
+        why = (
+            "no pose at the failed samples: joints outside their travel, or Newton's method found none from the "
+            "last pose"
+        )
+    else:
+        why = (
+            "no pose at the failed samples: joints outside the strokes, legs that cannot close the platform, or "
+            "no pose in the asked mode where the log starts or resumes"
+        )
     c.emit(args, payload, "\n".join(text), reasons={"poses": why, "s": why})
     if not track.failed:
         return c.OK
@@ -246,32 +378,43 @@ def _fk_track(args, geom) -> int:
         kept += f", the poses found are in {written}"
     else:
         kept = ""
-    causes = "joints outside the strokes or legs that cannot close the platform" + (
-        ", or no working-mode pose where the log starts or resumes (--mode any admits every mode)"
-        if args.mode == "working"
-        else ""
-    )
+    if changes is None:
+        causes = "joints outside their travel, or no convergence of Newton's method from the last pose found"
+    else:
+        causes = "joints outside the strokes or legs that cannot close the platform" + (
+            ", or no working-mode pose where the log starts or resumes (--mode any admits every mode)"
+            if mode == "working"
+            else ""
+        )
     c.say(
         args, f"no pose at {len(track.failed)} of {len(Q)} samples, {shown} (0 is the first data row): {causes}{kept}"
     )
     return c.CANNOT
 
 
-def report_lines(report, units=None) -> list[str]:
+def report_lines(report, robot) -> list[str]:
     """The worst margin per limit, where it occurs, and the crossings: the text of reach and optimize."""
-    units = units or {"elevation": "rad", "clearance": "m", "stroke": "m", "singularity": ""}
+    units = robot.limit_units
     lines = [f"feasible: {str(report.feasible).lower()}"]
     for name, w in report.worst.items():
+        unit = units.get(name, "")
         if not math.isfinite(w.margin):
             shown = "undefined"
-        elif name == "elevation":
+        elif unit == "rad":
             shown = f"{math.degrees(w.margin):.4g} deg"
         else:
-            shown = f"{w.margin:.4g} {units[name]}"
-        leg = f" leg {w.leg}" if w.leg else ""
+            shown = f"{w.margin:.4g} {unit}"
+        legs = getattr(w, "legs", None)
+        leg = f" legs {legs[0]} and {legs[1]}" if legs else (f" leg {w.leg}" if w.leg else "")
         when = f" t = {w.time:8.3f} s" if w.time is not None else ""
         flag = "  BROKEN" if w.margin < 0 else ""
-        lines.append(f"  {name:12s} worst margin {shown:>14s} at{when} P = ({c.fmt_len(w.pose[:3])}) m{leg}{flag}")
+        turned = any(abs(a) > 1e-12 for a in w.pose[3:])  # the orientation, where the pose is not level
+        angles = f" angles ({c.fmt_deg(w.pose[3:])}) deg" if turned else ""
+        how = getattr(report, "method", {}).get(name)  # "exact" (closed form) or "sampled" (scan, refined)
+        how = f" ({how})" if how else ""
+        lines.append(
+            f"  {name:12s} worst margin {shown:>14s} at{when} P = ({c.fmt_len(w.pose[:3])}) m{angles}{leg}{flag}{how}"
+        )
     if report.crossings:
         shown = ", ".join(f"{t:.3f}" for t in report.crossings[:12]) + (" ..." if len(report.crossings) > 12 else "")
         lines.append(f"  forward-singularity crossings: {len(report.crossings)}, at t = {shown} s")
@@ -302,7 +445,7 @@ def reach(args) -> int:
     c.emit(
         args,
         payload,
-        "\n".join(report_lines(report) + ([line] if line else [])),
+        "\n".join(report_lines(report, c.robot(args)) + ([line] if line else [])),
         reasons={"worst": "the IK is undefined there (the link cannot reach or a joint is on the axis)"},
     )
     return c.OK if report.feasible else c.CANNOT

@@ -1,10 +1,11 @@
-"""rprs optimize: size r, l and d_max for a workspace, a path, a trajectory or a list of poses."""
+"""rprs optimize: size a robot's design variables (the 3-RPRS's r, l, d_max; the 6-UPS's R_b, R_p, L_min, stroke)."""
 
 from __future__ import annotations
 
 import argparse
 
 from . import _common as c
+from .sizing import circle_at, describe, is_circle, progress_of, robot_kw, size_text, variables_text
 
 PATH_RESERVE = 0.01  # m: about the worst tracking error of CTC on SPEC's paths, on a certified design
 # A pose file with times is a trajectory: sized as still poses, its design would keep no stroke reserve and
@@ -31,12 +32,14 @@ def _angle(limit: float, why: str):
 def add(sub) -> None:
     p = sub.add_parser(
         "optimize",
-        help="size r, l and d_max for a workspace, a path, a trajectory file or poses (GA, certified)",
-        description="Minimise r + l + d_max so that every pose of the task meets every reach "
+        help="size a design for a workspace, a path, a trajectory file or poses (GA, certified)",
+        description="Minimise the size of a design, the sum of its variables (the 3-RPRS's r + l + d_max, "
+        "the 6-UPS's R_b + R_p + L_min + stroke), so that every pose of the task meets every reach "
         "limit, the singularity margin included. A DEAP genetic algorithm (or scipy's "
         "differential evolution) scans a growing set of poses; the answer is "
-        "certified over the whole task (exactly over a box, densely and refined "
-        "along a path). With --objectives, NSGA-II gives a certified Pareto front. "
+        "certified over the whole task (over a box exactly where the robot has closed forms, else "
+        "by a dense scan refined at every local minimum; densely and refined along a path). With "
+        "--objectives, NSGA-II gives a certified Pareto front. "
         "Exits 1 when no design is feasible, saying which limit or bound binds (and, "
         "for the circle, the largest orientation scale that admits a design).",
     )
@@ -65,8 +68,8 @@ def add(sub) -> None:
     p.add_argument(
         "--generations",
         type=int,
-        help="generations (default 300 = 100 x 3 variables for the GA, 120 for NSGA-II); a certification "
-        "round that finds poses broken between the scanned ones adds a stall's worth",
+        help="generations (default 100 x the variables the GA searches, 300 for the 3-RPRS; 120 for NSGA-II); "
+        "a certification round that finds poses broken between the scanned ones adds a stall's worth",
     )
     p.add_argument(
         "--method",
@@ -74,9 +77,17 @@ def add(sub) -> None:
         default="ga",
         help="ga: DEAP genetic algorithm; de: scipy differential evolution (the baseline)",
     )
-    p.add_argument("--r-bound", type=c.positive, default=0.4, help="upper bound on r, m (eq. 32: 0.4)")
-    p.add_argument("--l-bound", type=c.positive, default=0.8, help="upper bound on l, m (eq. 32: 0.8)")
-    p.add_argument("--d-max-bound", type=c.positive, default=1.0, help="upper bound on d_max, m (eq. 32: 1)")
+    for flag, (v, owners) in c.variable_flags().items():
+        defaults = ", ".join(f"{r.title} {w.high:g}" for r in owners for w in r.variables if w.name == v.name)
+        p.add_argument(
+            f"{flag}-bound",
+            dest=f"bound_{v.name}",
+            type=c.positive,
+            metavar=v.unit.upper() if v.unit else "X",
+            help=f"upper bound on {v.name}, {v.unit} (default {defaults}"
+            + "".join(f"; {r.title}: {r.bounds_source}" for r in owners if r.bounds_source)
+            + ")",
+        )
     p.add_argument(
         "--stroke-reserve",
         type=c.non_negative,
@@ -152,7 +163,8 @@ def _orientation_set(args):
 
 def _check(args):
     if args.generations is None:
-        args.generations = 120 if args.objectives else 300
+        # 100 generations a variable the GA searches (the 3-RPRS's r, l, d_max: 300, as ever).
+        args.generations = 120 if args.objectives else 100 * len(c.robot(args).variables)
     if args.pop < 4 or args.generations < 1:
         raise c.UsageError("--pop needs at least 4 and --generations at least 1")
     if args.pop > 100_000 or args.generations > 100_000:
@@ -181,13 +193,35 @@ def _check(args):
         )
 
 
-def run(args) -> int:
-    import numpy as np
+def bounds(args, rob):
+    """(low, high) per design variable of the robot: its own, the highs replaced by --NAME-bound where given."""
+    from rprs.design.sizing import default_bounds
 
-    from rprs.design.sizing import EQ32
+    b = default_bounds(rob)
+    mine = [v.name for v in rob.variables]
+    for flag, (v, owners) in c.variable_flags().items():
+        hi = getattr(args, f"bound_{v.name}", None)
+        if hi is None:
+            continue
+        if v.name not in mine:
+            flags = ", ".join("--" + n.replace("_", "-") + "-bound" for n in mine)
+            raise c.UsageError(
+                f"{flag}-bound bounds a variable of the {' and '.join(r.title for r in owners)}; the {rob.title}'s "
+                f"bounds are {flags}"
+            )
+        b[mine.index(v.name), 1] = hi
+    if (b[:, 1] <= b[:, 0]).any():
+        lows = ", ".join(f"{v.name} > {v.low:g} {v.unit}".rstrip() for v in rob.variables if v.low > 0)
+        source = f", {rob.bounds_source}" if rob.bounds_source else ""
+        raise c.UsageError(f"each upper bound must exceed the lower one ({lows}{source})")
+    return b
+
+
+def run(args) -> int:
     from rprs.design.task import BoxTask, PoseTask
 
     _check(args)
+    rob = c.robot(args)
     orientations = _orientation_set(args)
     task = c.task(args, orientations, timed_poses=TIMED_POSES)
     torque_or_force = {"torque", "force"} & {n.strip() for n in (args.objectives or "").split(",")}
@@ -197,37 +231,20 @@ def run(args) -> int:
             "--trajectory FILE): a pose file without a time column T is sized at its poses, with no motion "
             "between them"
         )
-    bounds = EQ32.copy()
-    bounds[:, 1] = [args.r_bound, args.l_bound, args.d_max_bound]
-    if np.any(bounds[:, 1] <= bounds[:, 0]):
-        raise c.UsageError(
-            f"each upper bound must exceed eq. 32's lower one (r > {EQ32[0, 0]:g} m, l > {EQ32[1, 0]:g} m)"
-        )
-    from rprs.design.sizing import _check_bounds
-    from rprs.dynamics.params import ReachLimits
+    from rprs.design.sizing import check_bounds
 
-    c.usage(_check_bounds, bounds)
+    args.bounds = b = bounds(args, rob)
+    c.usage(check_bounds, b, rob.name)
     timed = not isinstance(task, (BoxTask, PoseTask))  # a path or a trajectory: a controller will follow it
     reserve = args.stroke_reserve if args.stroke_reserve is not None else (PATH_RESERVE if timed else 0.0)
-    args.limits = c.usage(ReachLimits, stroke_reserve=reserve)
+    args.limits = c.usage(rob.limits, stroke_reserve=reserve)
     if args.objectives or args.max_torque or args.max_force:
         from .pareto import run as run_pareto
 
-        return run_pareto(args, task, bounds)
+        return run_pareto(args, task, b)
     if args.out is not None:
         c.check_out_file(args.out)
-    return _single(args, task, bounds)
-
-
-def _progress(args):
-    def fmt(h):
-        share = "" if h.get("feasible_share") is None else f", feasible {100 * h['feasible_share']:3.0f} %"
-        return (
-            f"  generation {h['generation']:4d}: best r + l + d_max = {h['best_objective']:.5f} m, "
-            f"violation {h['best_violation']:.3g}{share}"
-        )
-
-    return c.progress_printer(args, fmt)
+    return _single(args, task, b)
 
 
 def _single(args, task, bounds) -> int:
@@ -235,7 +252,8 @@ def _single(args, task, bounds) -> int:
 
     from .kinematics import report_lines
 
-    progress, done = _progress(args)
+    rob = c.robot(args)
+    progress, done = progress_of(args)
     opts = dict(
         seed=args.seed,
         pop=args.pop,
@@ -243,6 +261,7 @@ def _single(args, task, bounds) -> int:
         method=args.method,
         bounds=bounds,
         limits=args.limits,
+        **robot_kw(rob),
     )
     with c.executor(args) as ex:
         try:
@@ -250,14 +269,14 @@ def _single(args, task, bounds) -> int:
         finally:
             done()
         scale, at_scale = None, None
-        if not res.feasible and _is_circle(task):
+        if not res.feasible and is_circle(task):
             if not args.quiet:
                 c.say(
                     args,
                     "the search found no design that follows this circle; bisecting its orientation scale "
                     "for the largest one at which it finds a certified design ...",
                 )
-            make = _circle_at(task)
+            make = circle_at(task, c.shift_z(args))
             steps: list[dict] = []
             scale, at_scale = max_orientation_scale(
                 make, executor=ex, hi=task.path.orientation_scale, progress=steps.append, **opts
@@ -278,21 +297,21 @@ def _single(args, task, bounds) -> int:
                 )
             res.message = res.message.replace(f". {MAY_FIND}", "") + found
     payload = res.as_dict()
-    payload["task"] = _describe(args, task)
-    if not res.feasible and _is_circle(task):
+    payload["task"] = describe(args, task)
+    if not res.feasible and is_circle(task):
         payload["max_orientation_scale"] = scale
-        payload["max_orientation_scale_design"] = None if scale is None else _scale_design(at_scale)
+        payload["max_orientation_scale_design"] = None if scale is None else _scale_design(rob, at_scale)
         if scale is None:
             payload["max_orientation_scale_null_reason"] = "the search found no design even at orientation scale 0"
             payload["max_orientation_scale_design_null_reason"] = payload["max_orientation_scale_null_reason"]
     lines = [
-        f"r = {res.x[0]:.5f} m, l = {res.x[1]:.5f} m, d_max = {res.x[2]:.5f} m",
-        f"objective r + l + d_max = {res.objective:.5f} m",
+        variables_text(rob, res.x),
+        f"objective {size_text(rob)} = {res.objective:.5f} m",
         f"certified: {str(res.certified).lower()} ({res.message})",
         f"{res.evaluations} evaluations, {res.generations} generations, {res.seconds:.1f} s ({res.method})",
     ]
     if res.report is not None:
-        lines += report_lines(res.report)
+        lines += report_lines(res.report, rob)
     if "max_orientation_scale" in payload:
         k = payload["max_orientation_scale"]
         at = payload.get("max_orientation_scale_design")
@@ -300,8 +319,8 @@ def _single(args, task, bounds) -> int:
             "the search found no design at any orientation scale, 0 included"
             if k is None or at is None
             else f"largest orientation scale at which the search found a certified design: {k:.3f} "
-            f"(--orientation-scale {k:.3f}); certified there: r = {at['r']:.5f} m, l = {at['l']:.5f} m, "
-            f"d_max = {at['d_max']:.5f} m"
+            f"(--orientation-scale {k:.3f}); certified there: "
+            + variables_text(rob, [at[v.name] for v in rob.variables])
         )
     if args.out is not None and res.geometry is not None:  # an uncertified design goes beside --out
         if (failed := c.write_out(args, res.save, res.certified, payload, lines, "design_file")) is not None:
@@ -313,36 +332,10 @@ def _single(args, task, bounds) -> int:
     return c.OK
 
 
-def _scale_design(res) -> dict:
+def _scale_design(rob, res) -> dict:
     """The design the orientation-scale bisection certified at its answer, with its certificate there."""
     return {
-        "r": float(res.x[0]),
-        "l": float(res.x[1]),
-        "d_max": float(res.x[2]),
+        **{v.name: float(x) for v, x in zip(rob.variables, res.x)},
         "objective": float(res.objective),
         "certificate": res.report.as_dict(),
     }
-
-
-def _is_circle(task) -> bool:
-    return getattr(getattr(task, "path", None), "name", None) == "circle"
-
-
-def _circle_at(task):
-    from rprs.design.task import PathTask
-    from rprs.dynamics.paths import Circle
-
-    p = task.path
-
-    def make(k):
-        return PathTask(Circle(p.omega, k, p.duration), task.sample_period)
-
-    return make
-
-
-def _describe(args, task) -> dict:
-    from rprs.design.task import PoseTask
-
-    if isinstance(task, PoseTask):
-        return {"kind": "poses", "file": args.poses, "poses": len(task.poses)}
-    return task.describe()

@@ -15,11 +15,29 @@ def run(args, task, bounds) -> int:
     if not args.objectives:
         if args.out is not None:
             c.check_out_file(args.out)
-        terms = EffortTerms(
-            task, (), args.max_torque, args.max_force, payload=args.payload, friction=friction, limits=args.limits
-        )
+        terms = c.usage(
+            EffortTerms,
+            task,
+            (),
+            args.max_torque,
+            args.max_force,
+            payload=args.payload,
+            friction=friction,
+            limits=args.limits,
+            robot=c.robot(args).name,
+        )  # a torque bound on a robot without a revolute joint: exit 2
         return _bounded(args, task, bounds, terms)
     names = c.usage(parse_objectives, args.objectives)
+    # What the robot cannot give (a torque of a robot without a revolute joint) is a bad argument: exit 2.
+    c.usage(
+        EffortTerms,
+        task,
+        tuple(n for n in names if n != "size"),
+        args.max_torque,
+        args.max_force,
+        limits=args.limits,
+        robot=c.robot(args).name,
+    )
     if args.out is not None:
         from rprs.design.pareto import check_front_folder
 
@@ -33,9 +51,10 @@ def _bounded(args, task, bounds, terms) -> int:
     from rprs.design.sizing import optimize
 
     from .kinematics import report_lines
-    from .optimize import _describe, _progress
+    from .sizing import describe, progress_of, robot_kw, size_text, variables_text
 
-    progress, done = _progress(args)
+    rob = c.robot(args)
+    progress, done = progress_of(args)
     with c.executor(args) as ex:
         try:
             res = optimize(
@@ -48,14 +67,15 @@ def _bounded(args, task, bounds, terms) -> int:
                 executor=ex,
                 progress=progress,
                 efforts=terms,
+                **robot_kw(rob),
             )
         finally:
             done()
     payload = res.as_dict()
-    payload["task"] = _describe(args, task)
+    payload["task"] = describe(args, task)
     lines = [
-        f"r = {res.x[0]:.5f} m, l = {res.x[1]:.5f} m, d_max = {res.x[2]:.5f} m",
-        f"objective r + l + d_max = {res.objective:.5f} m",
+        variables_text(rob, res.x),
+        f"objective {size_text(rob)} = {res.objective:.5f} m",
         f"certified: {str(res.certified).lower()} ({res.message})",
     ]
     e = res.efforts or {}
@@ -67,7 +87,7 @@ def _bounded(args, task, bounds, terms) -> int:
             f"(every sample){active}"
         )
     if res.report is not None:
-        lines += report_lines(res.report)
+        lines += report_lines(res.report, rob)
     if args.out is not None and res.geometry is not None:  # an uncertified design goes beside --out
         if (failed := c.write_out(args, res.save, res.certified, payload, lines, "design_file")) is not None:
             return failed
@@ -80,6 +100,8 @@ def _bounded(args, task, bounds, terms) -> int:
 
 def _front(args, task, bounds, names, friction) -> int:
     from rprs.design.pareto import pareto
+
+    from .sizing import robot_kw
 
     tty_progress, done = c.progress_printer(
         args, lambda h: f"  generation {h['generation']:4d}: {h['feasible']} feasible in the population"
@@ -100,6 +122,7 @@ def _front(args, task, bounds, names, friction) -> int:
                 friction=friction,
                 executor=ex,
                 progress=tty_progress,
+                **robot_kw(c.robot(args)),
             )
         finally:
             done()
@@ -110,7 +133,7 @@ def _front(args, task, bounds, names, friction) -> int:
     ]
     header = (
         "  "
-        + "  ".join(f"{v:>9s}" for v in ("r (m)", "l (m)", "d_max (m)"))
+        + "  ".join(f"{v:>9s}" for v in (f"{w.name} ({w.unit})" for w in c.robot(args).variables))
         + "  "
         + "  ".join(f"{n:>12s}" for n in names)
     )

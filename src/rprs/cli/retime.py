@@ -24,11 +24,11 @@ def add(sub) -> None:
         help="the fastest timing of a path within the joint effort (and speed) bounds, as a trajectory file",
         description="Time-optimal path parameterisation (toppra's TOPP-RA) with the robot's own inverse "
         "dynamics as second-order constraints: along the path mu(s), rho = J^-T (M mu' sdd + (M mu'' + "
-        "C(mu, mu') mu') sd^2 + g) of the nominal plant (no friction) within +-max torque (rotary) and "
-        "+-max force (prismatic), and |q_dot| within the joint speed bounds if given; at rest at both "
-        "ends. Writes the retimed motion as a trajectory file (--out) that every command reads with "
-        "--trajectory, and a figure of the bounds used along it. Exits 1 when the design cannot reach "
-        "the path or no timing meets the bounds (gravity alone exceeds one).",
+        "C(mu, mu') mu') sd^2 + g) of the nominal plant (no friction) within +-max torque (revolute joints) "
+        "and +-max force (prismatic joints), for the kinds of joint the robot has, and |q_dot| within the joint "
+        "speed bounds if given; at rest at both ends. Writes the retimed motion as a trajectory file (--out) "
+        "that every command reads with --trajectory, and a figure of the bounds used along it. Exits 1 when "
+        "the design cannot reach the path or no timing meets the bounds (gravity alone exceeds one).",
     )
     w = p.add_mutually_exclusive_group(required=True)
     w.add_argument("--trajectory", metavar="FILE", help=c.TRAJECTORY_HELP + "; its timing is the one compared with")
@@ -41,18 +41,27 @@ def add(sub) -> None:
     w.add_argument("--path", choices=["circle", "polygon"], help="SPEC's circle (eq. 33) or polygon (eqs. 34-37)")
     p.add_argument("--omega", type=c.positive, help="circle frequency, rad/s (default 0.1); the circle's shape only")
     p.add_argument("--orientation-scale", type=c.non_negative, help="circle orientation amplitudes x this")
+    c.add_shift(p)
     p.add_argument(
-        "--max-torque", type=c.positive, required=True, metavar="NM", help="bound on |rho| of the rotary joints, N m"
+        "--max-torque",
+        type=c.positive,
+        metavar="NM",
+        help="bound on |rho| of the revolute joints, N m (required for a robot that has them, the 3-RPRS; "
+        "refused for one that has none, the 6-UPS)",
     )
     p.add_argument(
-        "--max-force", type=c.positive, required=True, metavar="N", help="bound on |rho| of the prismatic joints, N"
+        "--max-force",
+        type=c.positive,
+        metavar="N",
+        help="bound on |rho| of the prismatic joints, N (required for a robot that has them)",
     )
     p.add_argument(
         "--max-joint-speed",
-        nargs=2,
+        nargs="+",
         type=c.positive,
-        metavar=("RAD_S", "M_S"),
-        help="bounds on |q_dot|: rotary joints in rad/s, prismatic joints in m/s (default none)",
+        metavar="SPEED",
+        help="bounds on |q_dot|, one for each kind of joint the robot has: revolute joints in rad/s, then "
+        "prismatic joints in m/s (the 3-RPRS: RAD_S M_S; the 6-UPS: M_S); default none",
     )
     p.add_argument(
         "--grid",
@@ -83,6 +92,7 @@ def _path(args):
     if args.path is None and (args.omega is not None or args.orientation_scale is not None):
         flag = "--omega" if args.omega is not None else "--orientation-scale"
         raise c.UsageError(f"{flag} shapes the circle only; use it with --path circle")
+    c.shift_z(args)  # a --shift-z without --path is refused
     if args.poses is not None:
         table = c.read_poses(args.poses)
         if table.shape[1] == 7:
@@ -105,6 +115,24 @@ def _path(args):
         raise c.UsageError(f"{flag}: {e}") from None
 
 
+def _speeds(given, rob) -> dict:
+    """--max-joint-speed as ActuatorLimits' speed fields: one value for each kind of joint the robot has, in
+    the order of ``design.retime.KINDS`` (revolute, prismatic); {} when not given. A UsageError when the
+    count does not match."""
+    from rprs.design.retime import KINDS
+
+    if given is None:
+        return {}
+    kinds = [k for k in KINDS if k in rob.kinds]
+    if len(given) != len(kinds):
+        wanted = " ".join(f"{KINDS[k][3]} ({k})" for k in kinds)
+        raise c.UsageError(
+            f"--max-joint-speed takes {len(kinds)} value(s) for the {rob.title}, one for each kind of joint it "
+            f"has: {wanted}; got {len(given)}"
+        )
+    return {KINDS[k][1]: v for k, v in zip(kinds, given)}
+
+
 def _figure_path(args):
     """Where the figure goes: --plot, else beside --out (.png), else nowhere."""
     from pathlib import Path
@@ -119,14 +147,22 @@ def _figure_path(args):
 def run(args) -> int:
     from pathlib import Path
 
-    from rprs.design.retime import ACTIVE, RTOL, ActuatorLimits, Infeasible, retime
-    from rprs.dynamics import kinematics as kin
+    from rprs.design.retime import ACTIVE, KINDS, RTOL, ActuatorLimits, Infeasible, retime
+    from rprs.dynamics.pose import ReachError
     from rprs.dynamics.trajectory import MIN_SPAN
 
+    rob = c.robot(args)
+    for kind, (field, _, _, _, flag) in KINDS.items():  # --max-torque (revolute), --max-force (prismatic)
+        value = getattr(args, field)
+        if kind in rob.kinds and value is None:
+            raise c.UsageError(f"the following arguments are required: {flag} (the {rob.title}'s {kind} joints)")
+        if kind not in rob.kinds and value is not None:
+            raise c.UsageError(f"{flag} bounds {kind} joints; the {rob.title} has none")
     if not 10 <= args.grid <= MAX_GRID:
         raise c.UsageError(f"--grid {args.grid}: toppra's grid takes 10 to {MAX_GRID} points")
-    speed = args.max_joint_speed or (None, None)
-    limits = c.usage(ActuatorLimits, args.max_torque, args.max_force, *speed)
+    speed = _speeds(args.max_joint_speed, rob)
+    limits = c.usage(ActuatorLimits, args.max_torque, args.max_force, **speed)
+    c.usage(limits.of, rob)
     for flag, name in (("--out", args.out), ("--plot", args.plot)):
         if name is not None and not name.strip():
             raise c.UsageError(f"{flag} is empty; give a file name")
@@ -134,9 +170,9 @@ def run(args) -> int:
     if args.out is not None:
         c.check_out_file(args.out)
         if Path(args.out).suffix.lower() in (".parquet", ".pq"):
-            from rprs.dynamics.trajectory import _require_pyarrow
+            from rprs.dynamics.trajectory import require_pyarrow
 
-            c.usage(_require_pyarrow, f"--out {args.out}")
+            c.usage(require_pyarrow, f"--out {args.out}")
         if plot is not None and plot.resolve() == Path(args.out).resolve():
             raise c.UsageError(
                 f"--out {args.out} and --plot {args.plot} are the same file: the trajectory and its figure "
@@ -150,10 +186,10 @@ def run(args) -> int:
     path = _path(args)
     geom, kg = c.geometry(args), c.payload_kg(args)
     shown = f"the {args.path}" if args.path is not None else (args.trajectory or args.poses)
-    what = f"{shown} on design {args.design}"
+    what = f"{shown} on design {c.design_label(args)}"
     try:
         res = retime(path, geom, limits, inertia=c.inertia(args), payload=kg, reach=c.limits(args), grid=args.grid)
-    except kin.ReachError as e:
+    except ReachError as e:
         out = {"feasible": False, "violations": [v.as_dict() for v in e.violations], "reason": "unreachable"}
         return c.fail(args, out, f"the design cannot reach {what}: {e}")
     except Infeasible as e:
@@ -168,7 +204,12 @@ def run(args) -> int:
             f"the fastest timing of {what} takes {res.duration * 1e3:.3g} ms, under two control periods "
             f"({MIN_SPAN * 1e3:g} ms): no controller can follow it; give a longer path or lower bounds",
         )
-    payload = res.as_dict() | {"design": args.design, "payload_kg": kg, "meets_bounds": meets, "tolerance": RTOL}
+    payload = res.as_dict() | {
+        "design": c.design_label(args),
+        "payload_kg": kg,
+        "meets_bounds": meets,
+        "tolerance": RTOL,
+    }
     lines = _report(res, what, ACTIVE, RTOL)
     reach = None  # the reach certificate of the trajectory as written, read back
     if args.out is not None:
@@ -188,7 +229,7 @@ def run(args) -> int:
         payload["reach"] = reach.as_dict()
         message = (
             f"the retimed trajectory, read back from its {len(res.samples)} samples, breaks the reach limits of "
-            f"design {args.design} between them: {broken}; the path itself has too little margin"
+            f"design {c.design_label(args)} between them: {broken}; the path itself has too little margin"
         )
         why = "the IK is undefined there (the link cannot reach or a joint is on the axis)"
         return c.fail(args, payload, message, reasons={"worst": why})
@@ -211,7 +252,7 @@ def _write_checked(args, res, geom, meets: bool, payload: dict, lines: list):
     """
     from rprs.design.task import PathTask
     from rprs.dynamics.trajectory import read_trajectory, write_trajectory
-    from rprs.files import staged_result
+    from rprs.util.files import staged_result
 
     sm = res.samples
     report = None
@@ -240,7 +281,7 @@ def _write_figure(args, res, plot, meets: bool, payload: dict, lines: list) -> i
     """The figure at ``plot`` (beside it under the incomplete name when the timing is not a result)."""
     import matplotlib.pyplot as plt
 
-    from rprs.files import incomplete_name, staged
+    from rprs.util.files import incomplete_name, staged
 
     target = plot if meets else incomplete_name(plot)
     fig = res.figure()
@@ -276,13 +317,13 @@ def _report(res, what: str, active: float, rtol: float) -> list[str]:
     lines += [
         f"  {'bound':10s} {'limit':>12s} {'peak retimed':>14s} {'of limit':>9s} {'peak original':>14s} {'active':>8s}",
     ]
-    names, bounds = res.limits.names(), res.limits.bounds()
-    peaks = list(res.peak_rho) + (list(res.peak_qdot) if res.limits.speed is not None else [])
+    jb = res.bounds
+    names, bounds, units = jb.names(), jb.bounds(), jb.units()
+    peaks = list(res.peak_rho) + (list(res.peak_qdot) if jb.speed is not None else [])
     orig = list(res.original_peak) if res.original_peak is not None else [None] * 6
     orig += [None] * (len(names) - len(orig))
     share = res.active_share()
-    for i, (n, b, pk, o) in enumerate(zip(names, bounds, peaks, orig)):
-        unit = ("N m", "N", "rad/s", "m/s")[(i // 3) % 2 + 2 * (i >= 6)]
+    for n, b, unit, pk, o in zip(names, bounds, units, peaks, orig):
         shown_o = "-" if o is None else f"{o:.6g}"
         lines.append(
             f"  {n:10s} {b:8.6g} {unit:5s} {pk:14.6g} {100 * pk / b:8.2f}% {shown_o:>14s} {100 * share.get(n, 0):7.1f}%"

@@ -16,7 +16,9 @@ def add(sub) -> None:
         "at Ts = 1 ms, SPEC's noise and external disturbance (seeded), friction, and "
         "a 0.9 model estimate. Prints the RMS errors of eqs. 39-40, the "
         "forward-singularity crossings and the peak joint efforts. Exits 1 when the "
-        "guard stops the run (the JSON still comes, with completed: false).",
+        "guard stops the run (the JSON still comes, with completed: false). A design file's "
+        "certified_for is compared with the task run: when they differ (or the file carries no "
+        "certificate) a warning says so on stderr, and --strict makes that exit 1 before the run.",
     )
     c.add_path(p, required=True)
     p.add_argument("--controller", choices=["ctc", "pcwo", "pc"], required=True)
@@ -53,6 +55,12 @@ def add(sub) -> None:
         help="run the law exported by 'rprs export-controller' (built from DIR, which must be yours and "
         "writable by you only) in place of the built-in one, in a child process: a law that crashes exits 3",
     )
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="run only a design certified for this task: exit 1, before the run, when the design file's "
+        "certified_for is not the task asked for, or when the design carries no certificate",
+    )
     c.add_design(p)
     p.set_defaults(run=run)
 
@@ -63,8 +71,9 @@ def run(args) -> int:
     from rprs.control.disturbances import Disturbances
     from rprs.control.harness import BYTES_PER_STEP, memory_budget, simulate
     from rprs.control.mujoco_plant import ModelError
-    from rprs.dynamics import kinematics as kin
+    from rprs.dynamics.pose import ReachError
 
+    rob = c.robot(args)
     geom = c.geometry(args)
     path = c.reference_path(args)
     duration = path.duration if args.duration is None else args.duration
@@ -87,11 +96,17 @@ def run(args) -> int:
             f"half of what is available ({memory_budget() / 2**30:.1f} GiB): give --out DIR to "
             "stream it to disk"
         )
+    check = certified_check(args, path)
+    if check is not None and not check["matches"]:
+        if args.strict:
+            return c.fail(args, {"completed": False, "certified_for_check": check}, check["message"])
+        warn(args, check["message"])
     lib = None
     run_sim: Callable[..., Any] = simulate
     crashed: tuple[type[BaseException], ...] = ()
     if args.controller_lib is not None:
-        from rprs.control.export import LawCrashed, load_law, simulate_isolated
+        from rprs.control.exported import load_law
+        from rprs.control.isolated import LawCrashed, simulate_isolated
 
         if args.plant != "casadi":
             raise c.UsageError("--controller-lib runs on the task-space plant only (--plant casadi)")
@@ -118,7 +133,7 @@ def run(args) -> int:
         res = run_sim(path, args.controller, geom, **kwargs)
     except ModelError as e:  # bodies that MuJoCo refuses: the design file is at fault
         raise c.UsageError(str(e)) from None
-    except kin.ReachError as e:
+    except ReachError as e:
         return c.fail(
             args,
             {"completed": False, "violations": [v.as_dict() for v in e.violations]},
@@ -131,6 +146,8 @@ def run(args) -> int:
         c.say(args, str(e))
         return c.INTERNAL
     summary = res.summary()
+    if check is not None:
+        summary["certified_for_check"] = check
     status = c.OK if res.completed else c.CANNOT
     lib_note = None
     if lib is not None:
@@ -162,13 +179,14 @@ def run(args) -> int:
             status = c.INTERNAL
     crossings = ", ".join(f"{t:.2f}" for t in res.singular_crossings) or "none"
     peak = " ".join(f"{v:.3g}" for v in res.peak_rho)
+    units = _units_text(rob)
     k, f = res.kappa_rms_mm, res.phi_rms_deg
     lines = [
         f"{res.controller.upper()} on the {res.path} ({res.plant}): "
         + ("kappa_rms = n/a" if k is None else f"kappa_rms = {k:.4f} mm, phi_rms = {f:.4f} deg"),
         f"{res.steps} steps in {res.seconds:.2f} s; " + ("completed" if res.completed else str(res.stop)),
         f"forward-singularity crossings at t = {crossings} s",
-        f"peak |rho| per joint (N m x3, N x3): {peak}",
+        f"peak |rho| per joint ({units}): {peak}",
     ]
     if "max_constraint_violation_m" in summary:
         lines.append(f"largest constraint violation of the closed chain: {summary['max_constraint_violation_m']:.3g} m")
@@ -187,3 +205,111 @@ def run(args) -> int:
     if "csv_error" in summary:
         c.say(args, summary["csv_error"])
     return status
+
+
+def _units_text(rob) -> str:
+    """The joints' effort units, run by run, as "N m x3, N x3"."""
+    runs: list[list] = []
+    for j in rob.joints:
+        if runs and runs[-1][0] == j.effort_unit:
+            runs[-1][1] += 1
+        else:
+            runs.append([j.effort_unit, 1])
+    return ", ".join(f"{unit} x{n}" for unit, n in runs)
+
+
+def warn(args, message: str) -> None:
+    """One warning line on stderr (not the command's error: a run that then fails says its own)."""
+    import sys
+
+    print(f"rprs {args.command}: warning: {message}", file=sys.stderr)
+
+
+# Keys of a task's description that say how finely it was certified, not which task it is.
+NOT_THE_TASK = ("sample_period", "efforts")
+
+
+def certified_check(args, path) -> dict | None:
+    """The design file's ``certified_for`` against the task this run follows, or None for a named design.
+
+    The run's task is ``PathTask(path).describe()`` (design.task), compared key by key with the
+    file's ``certified_for`` (each without ``sample_period``, how finely it was certified, and
+    ``efforts``, the bounds it was sized under). A union certificate covers each of its tasks.
+    Returns {"matches", "certified_for", "running", "message"}: matches is False when they
+    differ, or when the file carries no certificate.
+    """
+    from rprs.design.task import PathTask
+
+    f = c.design_file(args)
+    running = _task_of(PathTask(path).describe())
+    label = c.design(args).label
+    if f is None:
+        if not args.strict:
+            return None  # a named design (the paper's) carries no certificate, and is run as it is
+        return {
+            "matches": False,
+            "certified_for": None,
+            "running": running,
+            "message": f"the named design {label} carries no certificate; --strict runs a design file certified "
+            f"for {describe_text(running)}",
+        }
+    if f.certified_for is None:
+        return {
+            "matches": False,
+            "certified_for": None,
+            "running": running,
+            "message": f"the design file {label} carries no certificate (certified_for is null): nothing says "
+            f"it reaches {describe_text(running)}",
+        }
+    cert = _task_of(f.certified_for)
+    covered = [cert] if cert.get("kind") != "union" else [_task_of(t) for t in cert.get("tasks", [])]
+    matches = running in covered
+    if matches:
+        message = f"the design file {label} was certified for {describe_text(cert)}, which covers this run"
+    else:
+        message = (
+            f"the design file {label} was certified for {describe_text(cert)}, but this run follows "
+            f"{describe_text(running)}: its certificate does not cover this task"
+        )
+    return {"matches": matches, "certified_for": f.certified_for, "running": running, "message": message}
+
+
+def _task_of(d: dict) -> dict:
+    """A task's description without the keys that do not name the task (NOT_THE_TASK)."""
+    out = {k: v for k, v in d.items() if k not in NOT_THE_TASK}
+    if "sha256" in out:  # a trajectory file is its content, wherever it is and whatever it is called
+        out = {k: v for k, v in out.items() if k not in ("file", "name")}
+    if out.get("kind") == "union":
+        out["tasks"] = [_task_of(t) for t in out.get("tasks", [])]
+    return out
+
+
+def describe_text(d: dict) -> str:
+    """A task's description in a few words: "the path polygon (duration 120 s, shift_z 0.3 m)", "a box ..."."""
+    kind = d.get("kind")
+    if kind == "union":
+        return " and ".join(describe_text(t) for t in d.get("tasks", []))
+    if kind == "path":
+        rest = [f"{k} {v:g}{_UNITS.get(k, '')}" for k, v in d.items() if k not in ("kind", "path") and _scalar(v)]
+        if isinstance(d.get("sha256"), str):
+            rest.append(f"sha256 {d['sha256'][:12]}...")
+        return f"the path {d.get('path')}" + (f" ({', '.join(rest)})" if rest else "")
+    if kind == "box":
+        b = d.get("box", {})
+        bounds = " ".join(
+            f"{a} [{b.get(a + 'min', '?'):g}, {b.get(a + 'max', '?'):g}]" for a in "xyz" if a + "min" in b
+        )
+        n = len(d.get("orientations_rad", []) or [])
+        return f"the box {bounds} m at {n} orientation(s)"
+    if kind == "poses":
+        n = d.get("poses")
+        count = len(n) if isinstance(n, list) else n
+        return f"{count} poses ({d.get('name') or d.get('file') or 'a pose list'})"
+    return f"a task of kind {kind!r}"
+
+
+_UNITS = {"duration": " s", "omega": " rad/s", "shift_z": " m", "sample_period": " s"}
+
+
+def _scalar(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)

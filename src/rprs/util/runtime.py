@@ -30,6 +30,11 @@ def _on_signal(signum, frame):
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
+def quiet_worker() -> None:
+    """Silence, in a worker process, the once-a-process warnings that the commands silence (the platform inertia)."""
+    warnings.filterwarnings("ignore", message="platform inertia")
+
+
 def install_interrupt_handlers() -> None:
     """SIGINT and SIGTERM raise KeyboardInterrupt and are remembered (main thread only).
 

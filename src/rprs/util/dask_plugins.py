@@ -1,7 +1,7 @@
-"""The Dask worker plugins of ``rprs.parallel`` (imported only where Dask is installed and used).
+"""The Dask worker plugins of ``rprs.util.parallel`` (imported only where Dask is installed and used).
 
 Dask accepts only plugins that inherit from its own ``WorkerPlugin``, so they live here,
-apart from ``rprs.parallel``, which must import without Dask. A plugin registered with
+apart from ``rprs.util.parallel``, which must import without Dask. A plugin registered with
 the scheduler runs on every worker there is and on every worker that joins later, a
 worker that the nanny restarts after a crash included.
 """
@@ -9,6 +9,8 @@ worker that the nanny restarts after a crash included.
 from __future__ import annotations
 
 from distributed.diagnostics.plugin import WorkerPlugin
+
+from .runtime import quiet_worker
 
 
 class QuietPlugin(WorkerPlugin):
@@ -18,28 +20,25 @@ class QuietPlugin(WorkerPlugin):
     name = "rprs-quiet"
 
     def setup(self, worker=None):
-        from rprs.parallel import _quiet_worker
-
-        _quiet_worker()
+        quiet_worker()
 
 
 class LibraryPlugin(WorkerPlugin):
     """Install compiled libraries (file name, bytes, sha256, source key) in a worker's cache.
 
     The worker then loads these libraries for their sources instead of compiling its own
-    (``rprs.dynamics.codegen.install_library_files``). A library whose bytes do not match
+    (``install``, e.g. ``rprs.dynamics.codegen.install_library_files``). A library whose bytes do not match
     its SHA-256 is refused, and the worker's setup fails with a ValueError saying which.
     """
 
     idempotent = True
 
-    def __init__(self, items):
+    def __init__(self, items, install):
         self.items = [tuple(it) for it in items]
+        self.install = install  # a module-level function: it travels by name, imported on the worker
 
     def setup(self, worker=None):
-        from rprs.dynamics import codegen
-
-        codegen.install_library_files(self.items)
+        self.install(self.items)
 
 
 __all__ = ["QuietPlugin", "LibraryPlugin"]

@@ -28,6 +28,19 @@ import re
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from typing import Literal
 
+from .runtime import quiet_worker
+
+# What a Dask executor ships to its workers before each call: (files, install) pairs that the layer
+# that compiles code registers (``ship_libraries``): ``files(exclude=names)`` lists what this process
+# has loaded, as (file name, bytes, sha256, ...) items; ``install(items)`` puts them in place on a worker.
+LIBRARIES: list[tuple] = []
+
+
+def ship_libraries(files, install) -> None:
+    """Have every Dask executor ship ``files()`` to its workers, installed there by ``install`` (see LIBRARIES)."""
+    if (files, install) not in LIBRARIES:
+        LIBRARIES.append((files, install))
+
 
 class SchedulerError(ValueError):
     """A scheduler address that is malformed or does not answer: a bad argument, found before any work."""
@@ -94,7 +107,7 @@ class DaskExecutor(Executor):
     ``workers`` asks the scheduler, each time it is read, how many worker threads the
     cluster has now (at least 1), so that a population is cut for the workers there are.
     Before each ``submit`` and ``map``, every library this process has loaded and not yet
-    shipped travels to the workers, with its SHA-256, as a worker plugin (``_dask.LibraryPlugin``):
+    shipped travels to the workers, with its SHA-256, as a worker plugin (``dask_plugins.LibraryPlugin``):
     the scheduler keeps it and hands it to workers that join later, or that a nanny restarts.
     """
 
@@ -115,14 +128,14 @@ class DaskExecutor(Executor):
     def _ship(self) -> None:
         import hashlib
 
-        from rprs._dask import LibraryPlugin
-        from rprs.dynamics import codegen
+        from .dask_plugins import LibraryPlugin
 
-        items = codegen.library_files(exclude=self._shipped)
-        if items:
-            digest = hashlib.sha256("".join(sorted(it[2] for it in items)).encode()).hexdigest()[:16]
-            self.client.register_plugin(LibraryPlugin(items), name=f"rprs-libraries-{digest}")
-            self._shipped.update(it[0] for it in items)
+        for files, install in LIBRARIES:
+            items = files(exclude=self._shipped)
+            if items:
+                digest = hashlib.sha256("".join(sorted(it[2] for it in items)).encode()).hexdigest()[:16]
+                self.client.register_plugin(LibraryPlugin(items, install), name=f"rprs-libraries-{digest}")
+                self._shipped.update(it[0] for it in items)
 
     def submit(self, fn, /, *args, **kwargs) -> Future:
         self._ship()
@@ -136,13 +149,6 @@ class DaskExecutor(Executor):
 
     def shutdown(self, wait=True, *, cancel_futures=False):
         self._inner.shutdown(wait=wait and not cancel_futures)
-
-
-def _quiet_worker():
-    """Silence, in a worker process, the once-a-process warnings that the commands silence (the platform inertia)."""
-    import warnings
-
-    warnings.filterwarnings("ignore", message="platform inertia")
 
 
 def _connect(address: str, timeout: float):
@@ -281,7 +287,7 @@ def open_executor(
         if not workers or workers <= 1:
             yield None
             return
-        pool = PoolExecutor(workers, initializer=_quiet_worker)
+        pool = PoolExecutor(workers, initializer=quiet_worker)
         try:
             yield pool
         finally:
@@ -292,7 +298,7 @@ def open_executor(
     try:
         from dask.distributed import Client, LocalCluster
 
-        from rprs._dask import QuietPlugin
+        from rprs.util.dask_plugins import QuietPlugin
     except ImportError:
         raise SchedulerError(f"--scheduler {scheduler}: needs Dask; pip install 'rprs[dask]'") from None
     import logging

@@ -71,7 +71,7 @@ def put_in_place(src, path) -> Path:
 
     Refuses (RefusedTarget) a ``path`` that became a symbolic link, a device or a FIFO during the run,
     looked at just before the rename, and raises KeyboardInterrupt after an interrupt (even one
-    swallowed somewhere, see ``rprs.runtime``): an interrupted run never replaces an earlier result.
+    swallowed somewhere, see ``rprs.util.runtime``): an interrupted run never replaces an earlier result.
     It may still leave what it has under an incomplete name (``incomplete_name``).
     """
     _refuse_after_interrupt(path)
@@ -83,7 +83,7 @@ def put_in_place(src, path) -> Path:
 def _refuse_after_interrupt(path) -> None:
     """KeyboardInterrupt after an interrupt (even one swallowed somewhere): what was written is no result, and
     replaces nothing, unless ``path`` is named as incomplete."""
-    from rprs.runtime import interrupted
+    from rprs.util.runtime import interrupted
 
     if interrupted() and not is_incomplete_name(path):
         raise KeyboardInterrupt("interrupted: the result is not complete")
