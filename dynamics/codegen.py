@@ -769,7 +769,6 @@ def install_library_files(items) -> list[Path]:
     return done
 
 
-
 # Every Dask executor ships the libraries this process has loaded to its workers.
 parallel.ship_libraries(library_files, install_library_files)
 
