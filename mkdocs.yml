@@ -50,6 +50,7 @@ plugins:
 nav:
   - Home: index.md
   - Conventions: conventions.md
+  - Robots: robots.md
   - Tutorial: tutorial.md
   - Command line: cli.md
   - Running on a cluster: cluster.md

@@ -241,7 +241,7 @@ class EffortTerms:
         k = np.searchsorted(self.samples.t, fine.peak_time.ravel())
         self.active = np.unique(np.r_[self.active, np.clip(np.r_[k - 1, k, k + 1], 0, n - 1)])
         pairs = ((t_fine, t_act), (f_fine, f_act))
-        return bool(any(np.any(seen > act * (1 + rtol)) for seen, act in pairs if act is not None))
+        return bool(any(np.any(seen > act * (1 + rtol)) for seen, act in pairs if seen is not None and act is not None))
 
 
 __all__ = ["OBJECTIVES", "UNITS", "PEAK_RTOL", "EffortTerms", "parse_objectives", "task_samples"]

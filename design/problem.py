@@ -126,6 +126,12 @@ class SizingProblem(Problem):
         return get(self.robot)
 
     @property
+    def _bounds(self) -> np.ndarray:
+        """``bounds``, an array once ``__post_init__`` has filled in the default (None is only an argument)."""
+        assert self.bounds is not None
+        return self.bounds
+
+    @property
     def fixed(self) -> list[int]:
         """The columns of a design row set from the task (none unless ``task_sized``)."""
         if not self.task_sized:
@@ -143,17 +149,17 @@ class SizingProblem(Problem):
     def variables(self) -> tuple[Variable, ...]:
         vs = self.rob.variables
         return tuple(
-            Variable(vs[i].name, float(self.bounds[i, 0]), float(self.bounds[i, 1]), vs[i].unit, vs[i].doc)
+            Variable(vs[i].name, float(self._bounds[i, 0]), float(self._bounds[i, 1]), vs[i].unit, vs[i].doc)
             for i in self.searched
         )
 
     @property
     def xl(self) -> np.ndarray:
-        return self.bounds[self.searched, 0]
+        return self._bounds[self.searched, 0]
 
     @property
     def xu(self) -> np.ndarray:
-        return self.bounds[self.searched, 1]
+        return self._bounds[self.searched, 1]
 
     @property
     def constraint_names(self) -> list[str]:
@@ -165,7 +171,7 @@ class SizingProblem(Problem):
         return names
 
     def _design_names(self):
-        return self.rob.design_margins(self.bounds[:, 1][None], self.limits).keys()
+        return self.rob.design_margins(self._bounds[:, 1][None], self.limits).keys()
 
     def designs(self, X) -> np.ndarray:
         """Full design rows (pop, len(robot.variables)) of rows X of the searched variables."""
@@ -174,7 +180,7 @@ class SizingProblem(Problem):
             return X
         rows = np.empty((len(X), len(self.rob.variables)))
         rows[:, self.searched] = X
-        rows[:, self.fixed] = self.bounds[self.fixed, 1]
+        rows[:, self.fixed] = self._bounds[self.fixed, 1]
         return self.rob.sized_for_poses(rows, self.poses, self.sizing_limits)
 
     @property
@@ -224,7 +230,7 @@ class SizingProblem(Problem):
             -v / rob.limit_scale.get(name, DESIGN_SCALE) for name, v in rob.design_margins(rows, self.limits).items()
         ]
         for i in self.fixed:
-            lo, hi = self.bounds[i]
+            lo, hi = self._bounds[i]
             cols.append(np.maximum(lo - rows[:, i], rows[:, i] - hi) / BOUND_SCALE)
         return cols
 
@@ -266,7 +272,7 @@ class Reordered(Problem):
         return self.problem.constraint_names
 
     @property
-    def evaluations(self) -> int:  # type: ignore[override]
+    def evaluations(self) -> int:
         return self.problem.evaluations
 
     @evaluations.setter
@@ -281,7 +287,9 @@ class Reordered(Problem):
         self.problem.prepare()
 
 
-def evaluate_population(problem: Problem, X: np.ndarray, executor: Executor | None, chunks: int | None = None):
+def evaluate_population(
+    problem: Problem, X: np.ndarray, executor: Executor | None, chunks: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """problem.evaluate over X, cut into row chunks over an executor; bitwise the numbers of one serial call.
 
     Parameters

@@ -122,16 +122,16 @@ class ActuatorLimits:
         """
         kinds = robot.kinds
         speeds = [KINDS[k][1] for k in KINDS if k in kinds and getattr(self, KINDS[k][1]) is not None]
-        for kind, (effort, speed, unit, _, _) in KINDS.items():
+        for kind, (effort_name, speed_name, unit, _, _) in KINDS.items():
             joints = ", ".join(j.name for j in robot.joints if j.kind == kind)
-            if kind in kinds and getattr(self, effort) is None:
+            if kind in kinds and getattr(self, effort_name) is None:
                 raise ValueError(
-                    f"actuator limits: the {robot.title} has {kind} joints ({joints}); give {effort} ({unit})"
+                    f"actuator limits: the {robot.title} has {kind} joints ({joints}); give {effort_name} ({unit})"
                 )
-            for name in (effort, speed):
+            for name in (effort_name, speed_name):
                 if kind not in kinds and getattr(self, name) is not None:
                     raise ValueError(f"actuator limits: {name} bounds {kind} joints; the {robot.title} has none")
-            if speeds and kind in kinds and getattr(self, speed) is None:
+            if speeds and kind in kinds and getattr(self, speed_name) is None:
                 wanted = ", ".join(f"{KINDS[k][1]} ({KINDS[k][3]})" for k in KINDS if k in kinds)
                 raise ValueError(
                     f"actuator limits: give a speed bound for each kind of joint of the {robot.title} ({wanted}) "

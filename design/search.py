@@ -124,6 +124,7 @@ class SizingResult:
         return tuple(v.name for v in get(self.robot).variables)
 
     def as_dict(self) -> dict:
+        assert self.bounds is not None  # __post_init__ fills in the default
         out = {
             **{name: float(v) for name, v in zip(self.variables, self.x)},
             "objective": float(self.objective),
@@ -364,7 +365,7 @@ def optimize(
     constraint_names = problem.constraint_names
     binding = [constraint_names[j] for j in np.flatnonzero(G[k] > 0)] if not feasible else []
     if feasible:
-        on_bound = [name for name, v, (_, hi) in zip(names, row, problem.bounds) if hi - v < 1e-4]
+        on_bound = [name for name, v, (_, hi) in zip(names, row, b) if hi - v < 1e-4]
         message = "certified feasible" if is_certified else "feasible on the scan, not certified"
         if on_bound:
             message += f"; at the upper bound of {', '.join(on_bound)}"

@@ -407,7 +407,8 @@ class Series:
 @memo
 def series(robot: Robot) -> Series:
     """The path certificate's series of a robot, in the order of its ``margin_keys`` (ties settle in it)."""
-    keys, legs, limit = [], [], []
+    keys, legs = [], []
+    limit: list[str | None] = []  # each series' limit; None for s's maxima, in no limit's codes
     for key, (name, cols) in robot.margin_keys.items():
         if key == "singularity":
             continue

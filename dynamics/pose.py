@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 
@@ -127,7 +128,7 @@ class Violation:
         return "min" if self.value < self.bound else "max"
 
     def as_dict(self) -> dict:
-        out = {
+        out: dict[str, Any] = {
             "leg": self.leg,
             "limit": self.limit,
             "quantity": self.quantity,

@@ -105,10 +105,11 @@ class Robot:
 
     name: ClassVar[str]
     title: ClassVar[str]
-    geometry: ClassVar[type]
-    batch: ClassVar[type]
-    inertia: ClassVar[type]
-    limits: ClassVar[type]
+    # Classes of the interfaces above (duck-typed: each robot's own dataclasses, no common base).
+    geometry: ClassVar[type[Any]]
+    batch: ClassVar[type[Any]]
+    inertia: ClassVar[type[Any]]
+    limits: ClassVar[type[Any]]
     variables: ClassVar[tuple[Variable, ...]]
     joints: ClassVar[tuple[Joint, ...]]
     limit_names: ClassVar[tuple[str, ...]]
@@ -126,6 +127,9 @@ class Robot:
     path_shift_z: ClassVar[float] = 0.0  # m that SPEC's circle and polygon are raised by for this robot
     fk_modes: ClassVar[bool] = False  # fk offers every assembly mode (fk_all, a mode to follow)
     task_sized: ClassVar[bool] = False  # sizing for a task sets task_variables from it by default
+    # m of stroke (travel) a design sized for a path keeps free at each end, for the tracking error of the
+    # robot that will follow it (about the worst error of CTC on SPEC's paths, on a certified design).
+    path_reserve: ClassVar[float] = 0.01
     # Each limit's unit ("rad", "m" or "" for s): margins in rad are shown in deg.
     limit_units: ClassVar[dict[str, str]] = {}
 
@@ -355,8 +359,8 @@ _cache: tuple[tuple[str, Robot], ...] | None = None
 DEFAULT = "rprs"
 
 
-def get(name: str = DEFAULT) -> Robot:
-    """The robot of that name; the error lists the robots there are."""
+def get(name: str | Robot = DEFAULT) -> Robot:
+    """The robot of that name (a robot itself passes through); the error lists the robots there are."""
     if isinstance(name, Robot):
         return name
     found = robots()

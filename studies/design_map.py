@@ -34,13 +34,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from rprs.cli.optimize import PATH_RESERVE
 from rprs.control import Disturbances, RunSpec, run_batch
 from rprs.design import PathTask
 from rprs.design.objectives import EffortTerms
 from rprs.design.sizing import least_d_max
 from rprs.dynamics.params import ReachLimits
 from rprs.dynamics.paths import Circle
+from rprs.dynamics.robot import get
 from rprs.util.parallel import open_executor, workers_of
 
 from ._io import markdown_table, pyplot, run_study, save_figure, write_text
@@ -50,6 +50,7 @@ PATH = Circle(orientation_scale=0.2)
 # passes within millimetres of the base axis, and the run stops there (measured: r = 0.048 m stops at t = 32 s).
 R_RANGE = (0.06, 0.20)
 L_RANGE = (0.30, 0.80)  # m: every link reaches the highest spherical joint of the path (C_z <= 0.21 m); eq. 32: l < 0.8
+PATH_RESERVE = get("rprs").path_reserve  # m, as `rprs optimize --path` keeps
 LIMITS = ReachLimits(stroke_reserve=PATH_RESERVE)
 GRID = {"quick": 5, "full": 20}
 RUN_SECONDS = {"quick": 20.0, "full": None}  # None: the whole path

@@ -38,7 +38,7 @@ def imports(name: str) -> list[tuple[str, str | None, int]]:
     """(module imported, name taken from it or None, line) for every import of a module, at any depth."""
     path = MODULES[name]
     package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
-    out = []
+    out: list[tuple[str, str | None, int]] = []
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             out += [(a.name, None, node.lineno) for a in node.names]
@@ -76,7 +76,8 @@ def test_no_import_cycles_even_inside_functions():
     # A cycle is a module that reaches itself; report each one once, by its members.
     cycles = set()
     for start in graph:
-        stack, seen = [(start, (start,))], set()
+        stack: list[tuple[str, tuple[str, ...]]] = [(start, (start,))]
+        seen = set()
         while stack:
             node, trail = stack.pop()
             for nxt in graph[node]:

@@ -244,7 +244,8 @@ def test_the_stop_rule_is_the_same_in_numpy_and_in_casadi():
     want = [False, False, True, False, True, True, False]
     assert stop.stops(s, 0.5, rho, 1e5).tolist() == want
     sym = [ca.SX.sym("s"), ca.SX.sym("s0"), ca.SX.sym("rho", 6), ca.SX.sym("limit")]
-    f = ca.Function("rule", sym, [stop.stops(*sym, stop.casadi_rule())])
+    s_sym, s0_sym, rho_sym, limit_sym = sym
+    f = ca.Function("rule", sym, [stop.stops(s_sym, s0_sym, rho_sym, limit_sym, stop.casadi_rule())])
     assert [bool(f(s[k], 0.5, rho[k], 1e5)) for k in range(7)] == want
     assert not stop.stops(np.array([-0.1]), 0.0, np.zeros((1, 6)), 1e5)[0]  # s0 not known yet: no crossing
 

@@ -170,15 +170,15 @@ def _per_design_mass_matrix(geom):
     from rprs.dynamics.robots import rprs
 
     mu, dmu, tau = ca.SX.sym("mu", 6), ca.SX.sym("dmu", 6), ca.SX.sym("tau", 6)
-    p, geo = ca.SX.sym("p", 11), ca.SX.sym("geo", 5)
+    p, geo_sym = ca.SX.sym("p", 11), ca.SX.sym("geo", 5)
 
     class Const:  # a Geometry's numbers where the parametric model has symbols
         r, l, d_max, delta, slider_radius, psi = geom.r, geom.l, geom.d_max, geom.delta, geom.slider_radius, geom.psi
+        geo = geo_sym
 
-    Const.geo = geo
     M, g, Cdmu = rprs.leg_space(cast("rprs.SymbolicGeometry", Const), mu, dmu, p)  # duck-typed
     fd = ca.solve(M, tau - Cdmu - g)
-    return ca.Function("per_design", [mu, dmu, tau, p, geo], [M, g, Cdmu, fd])
+    return ca.Function("per_design", [mu, dmu, tau, p, geo_sym], [M, g, Cdmu, fd])
 
 
 def test_geometry_as_an_input_equals_the_per_design_model(p):

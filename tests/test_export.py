@@ -581,3 +581,18 @@ def test_the_manifest_names_the_robot_and_one_without_a_robot_is_the_3rprs(small
     (older / "rprs_pc.json").write_text(json.dumps({**m, "robot": "delta"}))
     with pytest.raises(ValueError, match="'robot' 'delta' is not a robot of this rprs"):
         load_law(older, "pc", VP)
+
+
+def test_without_out_the_law_goes_beside_its_design_file(tmp_path):
+    # `rprs export-controller --design d.json` (the default controller, PC): into d-pc/ beside the file.
+    from rprs.dynamics.designfile import DesignFile
+
+    design = tmp_path / "d.json"
+    DesignFile(VP).save(design)
+    r = rprs("export-controller", "--design", design, "--steps", "10", "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "d-pc"
+    manifest = json.loads((out / "rprs_pc.json").read_text())
+    assert manifest["controller"] == "pc" and strict_json(r.stdout)["out"].endswith("d-pc")
+    r = rprs("export-controller", "--design", "vp", "--controller", "ctc", "--steps", "10", cwd=tmp_path)
+    assert r.returncode == 0 and (tmp_path / "vp-ctc" / "rprs_ctc.c").is_file(), r.stderr

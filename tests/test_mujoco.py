@@ -242,6 +242,7 @@ def test_mujoco_reports_the_laws_command_and_carries_the_disturbance_through_the
     r = simulate(path("polygon"), "pc", VP, plant="mujoco", duration=0.3, seed=5)
     n_mu, _, dist = Disturbances().draw(5, r.steps)
     je = library_of(VP, compiled=False).functions["joint_efforts"]
+    assert r.mu is not None and r.tau is not None and r.rho is not None  # kept in memory
     mu_m = r.mu + n_mu
     law = np.array([np.asarray(je(m, t, VP.vector())).ravel() for m, t in zip(mu_m, r.tau)])
     carried = np.array([np.asarray(je(m, t + e, VP.vector())).ravel() for m, t, e in zip(mu_m, r.tau, dist)])

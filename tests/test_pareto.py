@@ -162,6 +162,7 @@ def test_nsga2_finds_a_front_derived_by_hand():
     res = pareto(PoseTask(pose[None, :]), ("size", "margin"), seed=2, pop=32, generations=60)
     assert len(res.front) >= 5
     l_star = z / math.sin(math.radians(75))
+    assert res.bounds is not None  # the default filled in
     r_max = res.bounds[0, 1]
     interior = 0
     for p in res.front:

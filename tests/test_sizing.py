@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from rprs.design import BoxTask, optimize, scan_box
+from rprs.design.problem import Problem
 from rprs.design.sizing import check_seed
 from rprs.dynamics.params import WORKSPACES, Box
 
@@ -166,7 +167,7 @@ def test_bounds_and_seeds_are_checked():
 # ----------------------------------------------------------------------------- the optimisers on their own
 
 
-class Hyperbola:
+class Hyperbola(Problem):
     """Minimise x + y on [0, 1]^2 with x y >= 1/2: the optimum is x = y = sqrt(1/2), x + y = sqrt 2."""
 
     from rprs.dynamics.robot import Variable

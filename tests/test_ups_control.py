@@ -101,6 +101,7 @@ def test_mujoco_reports_the_laws_command_not_what_the_actuators_carry(geom):
     r = simulate(CIRCLE, "pcwo", geom, plant="mujoco", duration=0.3, seed=2)
     n_mu, _, dist = Disturbances().draw(2, r.steps)
     je = library_of(geom, compiled=False).functions["joint_efforts"]
+    assert r.mu is not None and r.tau is not None and r.rho is not None  # kept in memory
     mu_m = r.mu + n_mu
     law = np.array([np.asarray(je(m, t, geom.vector())).ravel() for m, t in zip(mu_m, r.tau)])
     carried = np.array([np.asarray(je(m, t + d, geom.vector())).ravel() for m, t, d in zip(mu_m, r.tau, dist)])
@@ -180,6 +181,7 @@ def test_the_exported_c_law_of_the_6ups_is_the_compiled_law(geom, tmp_path, cont
     here = simulate(POLYGON, controller, geom, duration=0.5, law=law, seed=3)
     builtin = simulate(POLYGON, controller, geom, duration=0.5, seed=3)
     assert here.kappa_rms_mm == pytest.approx(builtin.kappa_rms_mm, rel=1e-9)
+    assert here.rho is not None and builtin.rho is not None  # kept in memory
     assert np.abs(here.rho - builtin.rho).max() <= 1e-9 * np.abs(builtin.rho).max()
 
 
@@ -210,4 +212,6 @@ def test_the_whole_shifted_paths_on_both_plants(geom, path):
     # PC here (about 1.9 against 2.5 mm on the polygon): with the legs' friction on (all six prismatic),
     # the observer's Gamma = 10 costs more than it removes; without friction PC is the better of the two.
     k = {c: runs["casadi", c].kappa_rms_mm for c in CONTROLLERS}
-    assert 3 * max(k["pc"], k["pcwo"]) < k["ctc"]
+    pc, pcwo, ctc = k["pc"], k["pcwo"], k["ctc"]
+    assert pc is not None and pcwo is not None and ctc is not None  # runs of more than one sample
+    assert 3 * max(pc, pcwo) < ctc

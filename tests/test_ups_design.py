@@ -15,7 +15,7 @@ from rprs.design.pareto import pareto
 from rprs.design.workspace import scan_box
 from rprs.dynamics.effort import TaskSamples, efforts
 from rprs.dynamics.equations import model
-from rprs.dynamics.paths import Circle, Polygon, shifted
+from rprs.dynamics.paths import Circle, Polygon, Shifted, shifted
 from rprs.dynamics.robot import get
 
 UPS = get("ups")
@@ -44,7 +44,9 @@ def test_the_box_certificate_is_sampled_and_no_denser_scan_finds_less():
     assert w.legs is not None and len(w.legs) == 2 and w.leg == w.legs[0] and w.as_dict()["legs"] == list(w.legs)
     # The worst collision margin is that pair's distance at that pose, less the clearance, and the least of all.
     m = UPS.margins(w.pose, NEAR)["collision"]
-    pair = list(UPS.margin_keys["collision"][1]).index(w.legs)
+    pairs = UPS.margin_keys["collision"][1]
+    assert pairs is not None
+    pair = list(pairs).index(w.legs)
     assert m[pair] == pytest.approx(w.margin, abs=1e-12) and m.min() == pytest.approx(w.margin, abs=1e-12)
 
 
@@ -81,7 +83,7 @@ def test_s1_sized_from_its_legs_has_the_same_size_and_its_least_leg_for_l_min(s1
     half_cell = math.sqrt(3) / 2 * (S1.xmax - S1.xmin) / 20  # a leg's length is 1-Lipschitz in P
     assert L_min <= L.min() <= L_min + half_cell and L_min + stroke - half_cell <= L.max() <= L_min + stroke
     # ... and the certificate's least travel margin (its refined shortest and longest legs) is the sizing's slack.
-    assert 0 <= res.report.worst["travel"].margin <= 1e-8
+    assert res.report is not None and 0 <= res.report.worst["travel"].margin <= 1e-8
 
 
 def test_the_same_seed_gives_the_same_design():
@@ -117,7 +119,7 @@ def test_the_shifted_circle_needs_about_61_degrees_of_spherical_joint():
     tight = optimize(task, robot="ups", seed=1, pop=30, generations=60, limits=limits[60], relax=False)
     loose = optimize(task, robot="ups", seed=1, pop=30, generations=60, limits=limits[62], relax=False)
     assert not tight.feasible and tight.binding == ["sjoint"]
-    assert loose.certified
+    assert loose.certified and loose.report is not None
     # The largest spherical-joint angle the design needs along the circle lies between the two limits.
     need = math.radians(62) - loose.report.worst["sjoint"].margin
     assert math.radians(60) < need < math.radians(62)
@@ -157,6 +159,7 @@ def test_the_efforts_of_a_still_pose_carry_the_weight_through_the_legs():
 
 def test_a_shifted_path_is_the_path_higher():
     base, up = Polygon(), shifted(Polygon(), UP)
+    assert isinstance(up, Shifted)  # which has the polygon's knots and one-sided limits
     t = np.array([0.0, 12.5, 25.0, 60.0, 119.0])
     (mu, dmu, ddmu), (mu2, dmu2, ddmu2) = base(t), up(t)
     assert np.array_equal(mu2[:, 2], mu[:, 2] + UP) and np.array_equal(np.delete(mu2, 2, 1), np.delete(mu, 2, 1))

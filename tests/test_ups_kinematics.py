@@ -291,7 +291,8 @@ def test_check_pose_names_the_broken_limit():
 
     # At home the legs of the pairs (1, 6), (2, 3), (4, 5) are 0.052 m apart: a 6 cm clearance breaks them.
     close = ROBOT.check_pose(CHECK[0][0], G, StewartLimits(clearance=0.06))
-    assert sorted(v.legs for v in close.violations) == [(1, 6), (2, 3), (4, 5)]
+    pairs = [v.legs for v in close.violations]
+    assert None not in pairs and sorted(p for p in pairs if p is not None) == [(1, 6), (2, 3), (4, 5)]
     assert all(v.limit == "collision" and v.unit == "m" and v.value < 0.06 for v in close.violations)
     assert "legs 1 and 6" in str(next(v for v in close.violations if v.legs == (1, 6)))
 
@@ -400,3 +401,16 @@ def test_inertia():
     assert p.is_rigid_body_platform and not StewartInertia(I_pz=0.05).is_rigid_body_platform
     with pytest.warns(UserWarning, match="triangle inequality"):
         StewartInertia(I_pz=0.05).warn_if_not_rigid()
+
+
+def test_the_model_refuses_a_pose_where_a_leg_has_no_length():
+    # B_1 on A_1: u_1 and J do not exist there; the model says which leg instead of returning NaN.
+    from rprs.dynamics.equations import model
+    from rprs.dynamics.pose import ReachError
+
+    geom = ROBOT.designs["spec-check"]
+    A, Bp = geom.base_joints[0], geom.platform_joints[0]
+    mu = np.r_[A - Bp, 0.0, 0.0, 0.0]  # level platform, B_1 = P + B_1^P = A_1
+    with pytest.raises(ReachError, match="leg 1"):
+        model(geom, compiled=False).require_defined(mu)
+    model(geom, compiled=False).require_defined(ROBOT.home(geom))  # a pose where every leg exists passes

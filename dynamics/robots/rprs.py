@@ -229,7 +229,9 @@ class RPRS(Robot):
     def check_pose(self, mu, geom, limits=None):
         return kin.check_pose(mu, geom, limits or ReachLimits())
 
-    def fk(self, q, geom, start=None):
+    def fk(self, q, geom, start=None, tol: float = 1e-12, max_iter: int = 50):
+        """The working-mode pose nearest ``start``, from the closed forms (``fk_closure.fk``); ``tol`` and
+        ``max_iter`` are ``Robot.fk``'s Newton's, which the closed forms do not need (they are ignored)."""
         from rprs.dynamics import forward_kinematics as fkm
 
         return fkm.fk(q, geom, start)
@@ -346,6 +348,7 @@ class RPRS(Robot):
         axial: float = AXIAL,
         platform_inertia=None,
         comment: str = "",
+        **options,
     ) -> str:
         """MJCF text of a design, laid out and assembled at ``home(geom)``.
 
@@ -373,13 +376,17 @@ class RPRS(Robot):
             co-simulation writes the exact one into the compiled model (``mujoco_plant.load``).
         comment : str
             Text put right after the opening ``<mujoco>`` tag (an XML comment).
+        **options
+            None other: ``Robot.mjcf`` takes any robot's options, and this robot has only those above
+            (any other is a TypeError, as for an unknown keyword).
 
         Notes
         -----
         Bodies a and b only ever turn about the base z axis, so their x and y inertias never
         enter the dynamics: they are set to I/2 to satisfy MuJoCo's triangle check.
         """
-
+        if options:
+            raise TypeError(f"mjcf() got an unexpected keyword argument {next(iter(options))!r}")
         i = Inertia() if inertia is None else inertia
         R, l = geom.slider_radius, geom.l
         sol = kin.ik(self.home(geom), geom)

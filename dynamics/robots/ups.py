@@ -126,8 +126,8 @@ class StewartGeometry:
         _check_length("stroke", self.stroke, allow_zero=True)
         for name in ("beta_b", "beta_p"):
             _check_beta(name, getattr(self, name))
-        for name in dataclasses.fields(self):
-            object.__setattr__(self, name.name, float(getattr(self, name.name)))
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, float(getattr(self, f.name)))
 
     def vector(self) -> np.ndarray:
         """The geometry vector [R_b, R_p, L_min, stroke] (m) that the compiled model takes."""
@@ -499,6 +499,7 @@ def _joint_angles(L: _Legs) -> tuple[np.ndarray, np.ndarray]:
 def _collision(L: _Legs) -> np.ndarray:
     """Least distance between the legs of each pair of PAIRS, (pop, npts, 15), m."""
     A = np.broadcast_to(L.A, L.B.shape)
+    # A pair at a time: all 15 at once is slower here (measured), its arrays 15 times larger.
     return np.stack(
         [segment_distance(A[..., i, :], L.B[..., i, :], A[..., j, :], L.B[..., j, :]) for i, j in PAIRS], -1
     )
@@ -917,6 +918,7 @@ class Stewart(Robot):
     # Newton-Euler's forward dynamics is about half the size of the Lagrangian's here (and agrees with it).
     default_formulation = "newton-euler"
     task_variables = ("L_min", "stroke")
+    path_reserve = 0.02  # its CTC strays further than 10 mm on SPEC's paths (studies.stewart)
     task_sized = True  # for a path or poses, L_min and stroke come from the task: R_b and R_p are searched
     default_design = "spec-check"
     bounds_source = "SPEC section 10"
@@ -962,16 +964,24 @@ class Stewart(Robot):
                 raise ReachError(report.violations, flat[bad[0]], index=int(bad[0]) if flat.shape[0] > 1 else None)
         return sol
 
-    def jacobian(self, mu, geom) -> np.ndarray:
-        """J = dq/dmu, (..., 6, 6); raises ReachError where a leg has no length (B_i = A_i)."""
-        mu = as_poses(mu)
-        flat = mu.reshape(-1, 6)
+    def require_defined(self, mu, geom, what: str = "J") -> None:
+        """Raise ReachError where a leg has no length (B_i = A_i): there u_i, J and the model do not exist."""
+        self._defined_legs(mu, geom, what)
+
+    def _defined_legs(self, mu, geom, what: str) -> _Legs:
+        flat = as_poses(mu).reshape(-1, 6)
         L = _legs(flat, _as_batch(geom)[0], jac=True)
         bad = np.argwhere(~L.defined[0])
         if len(bad):
             k, i = bad[0]
             v = Violation(int(i) + 1, "leg length", "L", 0.0, float(geom.L_min), "m")
-            raise ReachError([v], flat[k], index=int(k) if len(flat) > 1 else None, prefix="J is undefined: ")
+            raise ReachError([v], flat[k], index=int(k) if len(flat) > 1 else None, prefix=f"{what} is undefined: ")
+        return L
+
+    def jacobian(self, mu, geom) -> np.ndarray:
+        """J = dq/dmu, (..., 6, 6); raises ReachError where a leg has no length (B_i = A_i)."""
+        mu = as_poses(mu)
+        L = self._defined_legs(mu, geom, "J")
         assert L.J is not None
         return L.J[0].reshape(mu.shape[:-1] + (6, 6))
 

@@ -209,7 +209,10 @@ class Design:
     @property
     def label(self) -> str:
         """How reports name it: the design's name or the file as given."""
-        return self.name if self.file is None else str(self.given)
+        if self.file is not None:
+            return str(self.given)
+        assert self.name is not None, "a command without --design has no design to name"
+        return self.name
 
 
 def variable_flags() -> dict[str, tuple]:

@@ -22,13 +22,15 @@ def add(sub) -> None:
         "rprs_<controller>.json. 'rprs simulate --controller-lib DIR' runs it in place "
         "of the built-in law.",
     )
-    p.add_argument("--controller", choices=["ctc", "pcwo", "pc"], required=True)
+    p.add_argument(
+        "--controller", choices=["ctc", "pcwo", "pc"], default="pc", help="the law to export (default pc, the paper's)"
+    )
     p.add_argument(
         "--out",
-        required=True,
         metavar="DIR",
         help="folder to write into: new, empty or an earlier export, which is replaced whole when the new one "
-        "is complete (checked before anything is generated)",
+        "is complete (checked before anything is generated); default: beside a design file, its name and the "
+        "controller's (d.json -> d-pc/), else the design's name and the controller's in the working folder",
     )
     p.add_argument(
         "--estimate-scale",
@@ -142,6 +144,11 @@ def run(args) -> int:
         raise c.UsageError(f"--ts {args.ts:g} s: the control period must be within [1e-6, 0.1] s")
     c.usage(check_steps, args.steps)
     geom = c.geometry(args)
+    if args.out is None:
+        given = getattr(args, "design", None)
+        where = Path(given) if given is not None and Path(given).suffix == ".json" else None
+        stem = where.with_suffix("") if where is not None else Path(str(given or c.default_design(c.robot(args))))
+        args.out = str(stem.parent / f"{stem.name}-{args.controller}")
     out = Path(args.out)
     first = _first_missing(out)
     design = c.design_label(args)

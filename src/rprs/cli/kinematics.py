@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from . import _common as c
+
+if TYPE_CHECKING:
+    from rprs.dynamics.fk_track import FKTrack
 
 
 def add(sub) -> None:
@@ -314,6 +317,7 @@ def _fk_track(args, rob, geom, mode) -> int:
     Q = np.array([joints_si(rob, row) for row in table]).reshape(-1, 6)
     start = None if args.start is None else c.pose_si(args.start)
     payload: dict[str, Any]
+    track: FKTrack | _NewtonTrack
     if _has_modes(rob):
         from rprs.dynamics import forward_kinematics as fkin
 

@@ -7,7 +7,6 @@ import argparse
 from . import _common as c
 from .sizing import circle_at, describe, is_circle, progress_of, robot_kw, size_text, variables_text
 
-PATH_RESERVE = 0.01  # m: about the worst tracking error of CTC on SPEC's paths, on a certified design
 # A pose file with times is a trajectory: sized as still poses, its design would keep no stroke reserve and
 # ignore the motion between the poses, so optimize refuses to guess and asks which was meant.
 TIMED_POSES = (
@@ -93,7 +92,9 @@ def add(sub) -> None:
         type=c.non_negative,
         metavar="M",
         help="travel kept free at each end of the stroke for the controller's tracking error, m "
-        f"(default {PATH_RESERVE:g} for a path or a trajectory, which a controller will follow; 0, SPEC's "
+        "(default for a path or a trajectory, which a controller will follow: "
+        + ", ".join(f"{r.title} {r.path_reserve:g}" for r in c.all_robots())
+        + "; 0, SPEC's "
         "limit, for a workspace or an untimed pose list)",
     )
     p.add_argument("--workers", type=c.count, help="processes evaluating the population (default: this process)")
@@ -236,7 +237,7 @@ def run(args) -> int:
     args.bounds = b = bounds(args, rob)
     c.usage(check_bounds, b, rob.name)
     timed = not isinstance(task, (BoxTask, PoseTask))  # a path or a trajectory: a controller will follow it
-    reserve = args.stroke_reserve if args.stroke_reserve is not None else (PATH_RESERVE if timed else 0.0)
+    reserve = args.stroke_reserve if args.stroke_reserve is not None else (rob.path_reserve if timed else 0.0)
     args.limits = c.usage(rob.limits, stroke_reserve=reserve)
     if args.objectives or args.max_torque or args.max_force:
         from .pareto import run as run_pareto

@@ -302,8 +302,8 @@ def describe_text(d: dict) -> str:
         n = len(d.get("orientations_rad", []) or [])
         return f"the box {bounds} m at {n} orientation(s)"
     if kind == "poses":
-        n = d.get("poses")
-        count = len(n) if isinstance(n, list) else n
+        poses = d.get("poses")
+        count = len(poses) if isinstance(poses, list) else poses
         return f"{count} poses ({d.get('name') or d.get('file') or 'a pose list'})"
     return f"a task of kind {kind!r}"
 
