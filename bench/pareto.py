@@ -107,7 +107,9 @@ def main():
     NSGA2, Problem, minimize, get_termination = lib
     warnings.filterwarnings("ignore", message="platform inertia")
 
-    from rprs.cli.optimize import PATH_RESERVE
+    from rprs.dynamics.robot import get as get_robot
+
+    PATH_RESERVE = get_robot("rprs").path_reserve
     from rprs.design import PathTask
     from rprs.design.objectives import EffortTerms, parse_objectives
     from rprs.design.pareto import _reference, hypervolume, pareto

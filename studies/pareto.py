@@ -29,16 +29,18 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from rprs.cli.optimize import PATH_RESERVE
 from rprs.control import Disturbances, RunSpec, run_batch
 from rprs.design import PathTask, optimize
 from rprs.design.pareto import ParetoResult, pareto
 from rprs.dynamics.effort import TaskSamples, efforts
 from rprs.dynamics.params import DESIGNS, Geometry, ReachLimits
 from rprs.dynamics.paths import Circle, Polygon
+from rprs.dynamics.robot import get as get_robot
 from rprs.util.parallel import open_executor
 
 from ._io import markdown_table, pyplot, run_study, save_figure, write_text
+
+PATH_RESERVE = get_robot("rprs").path_reserve  # m, as `rprs optimize --path` keeps on the 3-RPRS
 
 LIMITS = ReachLimits(stroke_reserve=PATH_RESERVE)
 W3 = DESIGNS["paper-W3"]

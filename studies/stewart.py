@@ -56,8 +56,16 @@ UPS_RESERVE = UPS.path_reserve  # m of travel the 6-UPS's path designs keep free
 PATH_RESERVE = RPRS.path_reserve  # m of stroke the 3-RPRS's keep (as `rprs optimize --path`)
 S1_LIMITS = UPS.limits()  # a box is reached, not followed: SPEC's limits, no reserve
 UPS_LIMITS = UPS.limits(stroke_reserve=UPS_RESERVE)
-S1_ORIENTATIONS = UPS.workspace_orientations("S1")
-assert S1_ORIENTATIONS is not None  # S1 is held at its orientations
+
+
+def _held(name: str) -> np.ndarray:
+    """The orientations the 6-UPS's named workspace is held at (S1 has its own)."""
+    held = UPS.workspace_orientations(name)
+    assert held is not None
+    return held
+
+
+S1_ORIENTATIONS = _held("S1")
 RPRS_LIMITS = RPRS.limits(stroke_reserve=PATH_RESERVE)
 PLANTS = ("casadi", "mujoco")
 # GA population, generation cap and stall; bisection tolerance; S1's certificate grid; run length

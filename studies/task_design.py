@@ -29,18 +29,20 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from rprs.cli.optimize import PATH_RESERVE
 from rprs.control import CONTROLLERS, run_batch
 from rprs.design import PathTask, UnionTask, optimize
 from rprs.design.sizing import max_orientation_scale
 from rprs.dynamics import kinematics as kin
 from rprs.dynamics.params import DESIGNS, Geometry, ReachLimits
 from rprs.dynamics.paths import Circle, Polygon
+from rprs.dynamics.robot import get as get_robot
 from rprs.util.parallel import open_executor
 
 from . import table4 as table4_study
 from ._io import markdown_table, max_rel, pyplot, run_study, save_figure, write_text
 from .table4 import PAPER
+
+PATH_RESERVE = get_robot("rprs").path_reserve  # m, as `rprs optimize --path` keeps on the 3-RPRS
 
 POLYGON_PAPER = {k: v for k, v in PAPER.items() if k[0] == "polygon"}  # our circle is scaled
 

@@ -388,7 +388,9 @@ def _read_exact(path):
 def test_the_design_map_on_a_local_cluster(tmp_path):
     """The quick map on 2 workers: its regions are its certificates, and its rows are the serial numbers."""
     needs_dask()
-    from rprs.cli.optimize import PATH_RESERVE
+    from rprs.dynamics.robot import get as get_robot
+
+    PATH_RESERVE = get_robot("rprs").path_reserve
     from rprs.control.batch import run_one
     from rprs.design.sizing import least_d_max
     from rprs.dynamics.params import Geometry, ReachLimits

@@ -11,11 +11,13 @@ from typing import Any
 import pytest
 
 from conftest import rprs, strict_json
-from rprs.cli.optimize import PATH_RESERVE
 from rprs.design import PathTask, optimize
 from rprs.design.sizing import max_orientation_scale
 from rprs.dynamics.params import Geometry, ReachLimits
 from rprs.dynamics.paths import Circle
+from rprs.dynamics.robot import get as get_robot
+
+PATH_RESERVE = get_robot("rprs").path_reserve  # m, as `rprs optimize --path` keeps on the 3-RPRS
 
 LIMITS = ReachLimits(stroke_reserve=PATH_RESERVE)  # what rprs optimize --path keeps
 BUDGET = {"seed": 1, "pop": 20, "generations": 60}

@@ -5,13 +5,15 @@ import pandas as pd
 import pytest
 
 from conftest import W3, study
-from rprs.cli.optimize import PATH_RESERVE
 from rprs.design import PathTask
 from rprs.design.pareto import nondominated
 from rprs.dynamics.designfile import DesignFile
 from rprs.dynamics.effort import TaskSamples, efforts
 from rprs.dynamics.params import Geometry, ReachLimits
 from rprs.dynamics.paths import Circle, Polygon, ReferencePath
+from rprs.dynamics.robot import get as get_robot
+
+PATH_RESERVE = get_robot("rprs").path_reserve  # m, as `rprs optimize --path` keeps on the 3-RPRS
 
 LIMITS = ReachLimits(stroke_reserve=PATH_RESERVE)
 SCALE = 0.2  # the circle both studies use
