@@ -912,7 +912,7 @@ class Stewart(Robot):
     )
     joints = tuple(Joint(f"L{i}", "prismatic") for i in range(1, N_LEGS + 1))
     limit_names = ("travel", "ujoint", "sjoint", "collision", "singularity")
-    # The unit each limit's violation is compared in by the optimisers (as sizing._SCALE).
+    # The unit each limit's violation is compared in by the optimisers (as the 3-RPRS's limit_scale).
     limit_scale = {"travel": 0.1, "ujoint": 1.0, "sjoint": 1.0, "collision": 0.01, "singularity": 0.1}
     certificate = "sampled"
     # Newton-Euler's forward dynamics is about half the size of the Lagrangian's here (and agrees with it).
