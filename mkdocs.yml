@@ -11,6 +11,9 @@ exclude_docs: |
   /make_tutorial.py
 hooks:
   - docs/hooks/rprs_docs.py
+validation:
+  links:
+    anchors: warn  # with --strict, a link to a heading that is not there fails the build
 markdown_extensions:
   - admonition
   - attr_list
@@ -50,6 +53,8 @@ plugins:
 nav:
   - Home: index.md
   - Conventions: conventions.md
+  - The model: model.md
+  - Glossary: glossary.md
   - Robots: robots.md
   - Tutorial: tutorial.md
   - Command line: cli.md

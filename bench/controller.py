@@ -13,6 +13,13 @@ of three). Printed per controller:
 - the ratio against a baseline measured in the same run: the same law compiled the toolkit's
   usual way (CasADi codegen, the steps mapped in one call, driven through CasADi's Python API);
 - an estimate, not a measurement, for a Cortex-M7 with a double-precision FPU (see ``M7``).
+
+Then the exported law in the loop, as ``rprs simulate --controller-lib`` runs it: the whole path
+(default the 120 s polygon) on each plant, with the built-in law compiled into the loop (the
+baseline, measured in the same run), with the exported C law called from the compiled loop itself
+(``plant_loop.c``, ``mujoco_loop.c``), and with the exported law stepped from Python (``--python``;
+the way it ran before). The target is the in-loop C law within 2x the built-in law's time, with the
+same numbers (kappa_rms to 1e-9 relative).
 """
 
 from __future__ import annotations
@@ -27,6 +34,8 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+
+from bench import best_of
 
 # Cortex-M7 (FPv5, double precision) cycles per operation of the generated straight-line code, as an
 # estimate: (optimistic, pessimistic). Each CasADi statement loads its operands from the work array
@@ -106,8 +115,12 @@ def main():
     ap.add_argument("--design", default="vp", help="a named design (default vp)")
     ap.add_argument("--repeat", type=int, default=200, help="passes over the 2000 recorded steps per timing")
     ap.add_argument("--controllers", nargs="+", choices=["ctc", "pcwo", "pc"], default=["ctc", "pcwo", "pc"])
+    ap.add_argument("--loop-path", default="polygon", choices=["circle", "polygon"], help="the in-loop runs' path")
+    ap.add_argument("--python", action="store_true", help="also time the exported law stepped from Python (slow)")
+    ap.add_argument("--no-loop", action="store_true", help="skip the in-loop runs")
     args = ap.parse_args()
     warnings.filterwarnings("ignore", message="platform inertia")
+    warnings.filterwarnings("ignore", message="MuJoCo model: platform inertia")
     from rprs.control.export import export_controller, law_function
     from rprs.control.laws import Gains
     from rprs.dynamics import codegen
@@ -155,6 +168,41 @@ def main():
             for mhz in M7_MHZ
         )
         print(f"  {c:5s} {lo / 1e3:.1f}k-{hi / 1e3:.1f}k cycles a step; {at}")
+    if not args.no_loop:
+        print()
+        in_the_loop(geom, args.design, args.loop_path, args.python)
+
+
+def in_the_loop(geom, design: str, path_name: str, python: bool) -> None:
+    """The exported PC law in the compiled loop of each plant against the built-in law in the same loop."""
+    from rprs.control import path, simulate
+    from rprs.control.export import export_controller
+    from rprs.control.exported import load_law
+
+    the_path = path(path_name)
+    print(f"the exported PC law in the loop: the {path_name} ({the_path.duration:g} s at 1 ms), design {design}")
+    print(
+        f"{'plant':7s} {'steps':>7s} {'built-in s':>11s} {'C law s':>9s} {'ratio':>6s} {'kappa rel diff':>15s}"
+        + (f" {'Python-stepped s':>17s}" if python else "")
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        law = load_law(export_controller(Path(tmp, "pc"), "pc", geom, design=design, steps=10).out, "pc", geom)
+        for plant in ("casadi", "mujoco"):
+
+            def run(plant=plant, **kw):
+                return simulate(the_path, "pc", geom, plant=plant, **kw)
+
+            simulate(the_path, "pc", geom, plant=plant, duration=0.01)  # load (or build) the libraries first
+            simulate(the_path, "pc", geom, plant=plant, duration=0.01, law=law)
+            tb, builtin = best_of(run, 2)
+            tc, in_c = best_of(lambda: run(law=law), 2)
+            diff = abs(in_c.kappa_rms_mm / builtin.kappa_rms_mm - 1)
+            row = f"{plant:7s} {in_c.steps:7d} {tb:11.2f} {tc:9.2f} {tc / tb:5.2f}x {diff:15.2g}"
+            if python:
+                tp, _ = best_of(lambda: run(law=law.stepped(), mujoco_loop="python"), 1)
+                row += f" {tp:17.2f}"
+            print(row + ("" if in_c.completed else f"  (stopped at {in_c.stop.time:.3f} s, as the built-in law's run)"))
+    print("ratio: the C law's time over the built-in law's, both in the compiled loop; target at most 2x")
 
 
 if __name__ == "__main__":

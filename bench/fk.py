@@ -19,23 +19,11 @@ Every time is the best of --repeat runs, so that other work on the machine count
 from __future__ import annotations
 
 import argparse
-import math
-import time
-from typing import Any
 
 import numpy as np
 
+from bench import best_of
 from tests.fk_reference import reference_fk_all  # the former scalar search, the baseline
-
-
-def best_of(fn, repeat: int) -> tuple[float, Any]:
-    """The least wall time of repeat calls (s), and the last result."""
-    best, out = math.inf, None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, out
 
 
 def bench_track(name, geom, path, seconds, baseline_samples, repeat, smooth=True):

@@ -99,6 +99,9 @@ def main():
     ap.add_argument("--pop", type=int, default=52, help="population of both (default 52)")
     ap.add_argument("--generations", type=int, default=120, help="our first search's generations (default 120)")
     ap.add_argument("--seed", type=int, default=1, help="seed of both (default 1)")
+    ap.add_argument(
+        "--workers", type=int, default=None, help="our search's process pool (default all cores; 1: this process)"
+    )
     args = ap.parse_args()
     lib = _pymoo()
     if lib is None:
@@ -124,8 +127,17 @@ def main():
     pop = 4 * -(-args.pop // 4)  # ours rounds up to a multiple of 4; pymoo gets the same
     print(f"bench.pareto: {label}, objectives {', '.join(names)}, population {pop}, seed {args.seed}", file=sys.stderr)
 
+    import os
+
+    from rprs.util.parallel import open_executor
+
     t = time.perf_counter()
-    ours = pareto(task, names, seed=args.seed, pop=pop, generations=args.generations, limits=limits)
+    with open_executor(
+        workers=args.workers or os.cpu_count() or 1
+    ) as executor:  # as `rprs pareto` runs it: the population and the exact fronts
+        ours = pareto(
+            task, names, seed=args.seed, pop=pop, generations=args.generations, limits=limits, executor=executor
+        )
     t_ours = time.perf_counter() - t
     print(f"  ours: {ours.generations} generations, {ours.evaluations} evaluations, {t_ours:.1f} s", file=sys.stderr)
 

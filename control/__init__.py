@@ -1,4 +1,6 @@
-"""Controllers, plants and the closed loop: CTC, PCWO and PC on the task-space model or MuJoCo, for any robot.
+"""Control laws, plants and the closed loop, for any robot.
+
+Any control law (``ControlLaw``; the paper's CTC, PCWO and PC among them) on the task-space model or MuJoCo.
 
 >>> from rprs.control import simulate, Circle, Disturbances
 >>> simulate(Circle(), "pc", disturbances=Disturbances.off()).kappa_rms_mm
@@ -7,18 +9,24 @@
 from rprs.dynamics.paths import Circle, Polygon, Sampled
 from rprs.dynamics.trajectory import path_named as path
 
-from .batch import RunOutcome, RunSpec, run_batch, run_one
+from .batch import RunList, RunOutcome, RunSpec, run_batch, run_one
 from .disturbances import Disturbances
 from .export import export_controller
 from .exported import load_law
 from .harness import PLANTS, simulate
-from .laws import CONTROLLERS, TS, Gains
+from .laws import CONTROLLERS, CTC, LAWS, PC, PCWO, TS, ControlLaw, Gains, Terms
 from .plants import PLANT_TYPES, Plant
 from .results import GuardStop, SimulationResult
 from .stop import RHO_LIMIT
 
 __all__ = [
     "CONTROLLERS",
+    "CTC",
+    "ControlLaw",
+    "LAWS",
+    "PC",
+    "PCWO",
+    "Terms",
     "Circle",
     "Disturbances",
     "Gains",
@@ -28,6 +36,7 @@ __all__ = [
     "Plant",
     "RHO_LIMIT",
     "Polygon",
+    "RunList",
     "RunOutcome",
     "RunSpec",
     "Sampled",

@@ -18,13 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rprs.util.runtime import memo
-
 from .laws import TS
 
 # Draw everything at once up to this many numbers (8 bytes each); beyond, stream.
 IN_MEMORY_NUMBERS = 40_000_000
-OU_CHUNK = 1000  # steps per compiled call of the OU recursion
 
 
 @dataclass(frozen=True)
@@ -54,19 +51,15 @@ class Disturbances:
         return src.chunk(0, n)
 
 
-@memo
-def _ou_chunk(chunk: int):
-    """x_{k+1} = a x_k + step_k over ``chunk`` steps, compiled: (x0, steps, a) -> x_1..x_chunk."""
-    import casadi as ca
+def _ou_run(x0: np.ndarray, steps: np.ndarray, a: float) -> np.ndarray:
+    """x_{k+1} = a x_k + step_k from x0 (6,) over steps (6, m): x_1..x_m (6, m).
 
-    from rprs.dynamics import codegen
+    scipy's first-order filter computes exactly a x_k + step_k (its other coefficients are 1 and 0), so
+    the values are the recursion's own, bit for bit, at a C loop's speed.
+    """
+    from scipy.signal import lfilter
 
-    x, step, a = ca.SX.sym("x", 6), ca.SX.sym("step", 6), ca.SX.sym("a")
-    f = ca.Function("ou_step", [x, step, a], [a * x + step])
-    run = f.mapaccum("ou_run", chunk, [0], [0])
-    X0, S, A = ca.MX.sym("x0", 6), ca.MX.sym("steps", 6, chunk), ca.MX.sym("a")
-    fn = ca.Function("ou_chunk", [X0, S, A], [run(X0, S, ca.repmat(A, 1, chunk))], ["x0", "steps", "a"], ["x"])
-    return codegen.compile_library([fn], f"rprs_ou_{chunk}")[0]
+    return lfilter([1.0], [1.0, -a], steps, axis=1, zi=(a * x0)[:, None])[0]
 
 
 class Noise:
@@ -136,16 +129,14 @@ class Noise:
 
     def _ou_values(self, step: np.ndarray) -> np.ndarray:
         """OU values at the chunk's samples (m, 6), from the carried state; advances it."""
-        f = _ou_chunk(OU_CHUNK)
-        out = np.empty((step.shape[1], 6))
-        for a in range(0, step.shape[1], OU_CHUNK):
-            m = min(OU_CHUNK, step.shape[1] - a)
-            padded = np.zeros((6, OU_CHUNK))
-            padded[:, :m] = step[:, a : a + m]
-            xs = np.asarray(f(self._ou, padded, self.a))  # x_1..x_OU_CHUNK after this piece's steps
-            out[a] = self._ou
-            out[a + 1 : a + m] = xs[:, : m - 1].T
-            self._ou = xs[:, m - 1].copy()
+        m = step.shape[1]
+        out = np.empty((m, 6))
+        if not m:
+            return out
+        xs = _ou_run(self._ou, step, self.a)  # x_1..x_m after this chunk's steps
+        out[0] = self._ou
+        out[1:] = xs[:, : m - 1].T
+        self._ou = xs[:, m - 1].copy()
         return out
 
 

@@ -56,8 +56,8 @@ import numpy as np
 from rprs.dynamics.equations import library_of
 from rprs.dynamics.robot import Robot, robot_of
 
-from .exported import APPLIES, FORMAT, check, design_text, private_mode
-from .laws import CONTROLLERS, N_STATE, TS, Gains, control_law
+from .exported import FORMAT, check, design_text, manifest_gains, private_mode
+from .laws import LAWS, NAME, TS, ControlLaw, law_named
 from .recording import REFERENCE_STEPS, recorded_run, reference_csv, reference_path
 
 S_SINGULAR = 1e-6  # |s| below this: J is singular for the effort map (rho ~ tau / s would exceed 1e6 x tau)
@@ -78,16 +78,6 @@ MAX_REFERENCE_STEPS = 120_000
 WARNING_FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"]
 
 
-UNITS = {"KP": "1/s^2", "KD": "1/s", "K": "1/s", "Lam": "1/s", "Gamma": "1/s^2"}
-
-
-NAMES = {
-    "ctc": "CTC: computed-torque control",
-    "pcwo": "PCWO: passivity-based control without observer",
-    "pc": "PC: passivity-based control with the disturbance observer",
-}
-
-
 def check_steps(steps: int) -> None:
     """Refuse (ValueError, with the bound and its reason) a recorded reference of other than 1 to
     ``MAX_REFERENCE_STEPS`` steps."""
@@ -99,10 +89,10 @@ def check_steps(steps: int) -> None:
 
 
 def law_function(
-    controller: str,
+    controller,
     geom,
     p_hat,
-    gains: Gains = Gains(),
+    gains=None,
     Ts: float = TS,
     formulation: str | None = None,
 ):
@@ -110,50 +100,43 @@ def law_function(
 
     Parameters
     ----------
-    controller : "ctc", "pcwo" or "pc"
+    controller : a ``laws.ControlLaw``, or the name of one of the paper's ("ctc", "pcwo", "pc")
     geom : the design, any robot's (its geometry vector and layout are baked in)
     p_hat : (robot.n_p,) the controller's masses (kg), inertias (kg m^2) and offsets (m), ordered as
         the robot's inertia FIELDS
-    gains : the gains; those the controller does not use are zero in its law
+    gains : the law's parameters (``ControlLaw.values``: None for its defaults, a mapping, or ``Gains``)
     Ts : control period, s
     formulation : the model's formulation (default the robot's own)
 
     Returns
     -------
-    casadi.Function ``rprs_<c>_law``: (mu_meas[6], dmu_meas[6], ref[18], state[12]) ->
-    (tau[6], state_next[12], eta[6], rho[6], s), state = [E, Z]; eta = Gamma Z before the update.
+    casadi.Function ``rprs_<c>_law``: (mu_meas[6], dmu_meas[6], ref[18], state[n]) ->
+    (tau[6], state_next[n], eta[6], rho[6], s), with n the law's state size; eta is the law's
+    disturbance estimate at this step (for the paper's laws Gamma Z before the update).
     """
     import casadi as ca
 
-    check(controller, Ts)
+    law = law_named(controller)
+    check(law, Ts)
     f = library_of(geom, formulation, compiled=False).symbolic
     mu, dmu = ca.SX.sym("mu_meas", 6), ca.SX.sym("dmu_meas", 6)
-    ref, state = ca.SX.sym("ref", 18), ca.SX.sym("state", N_STATE)
+    ref, state = ca.SX.sym("ref", 18), ca.SX.sym("state", law.n_state)
     geo = ca.DM(geom.vector())
     ph = ca.DM(np.asarray(p_hat, dtype=float))
-    k = ca.DM(gains.vector(controller))
-    tau, E_next, Z_next, eta = control_law(f, mu, dmu, ref, state[:6], state[6:], geo, ph, k, Ts)
+    k = ca.DM(law.vector(gains))
+    tau, nxt, eta = law.expressions(f, mu, dmu, ref, state, geo, ph, k, Ts)
     rho = f["joint_efforts"](mu, tau, geo)
     s = f["singularity"](mu, geo)
     # Shared subexpressions (the IK and J appear in M, C, g, rho and s) are computed once:
     # the same operations on the same values, so the same numbers, in about 3/4 of the work.
-    outs = ca.cse([tau, ca.vertcat(E_next, Z_next), eta, rho, s])
+    outs = ca.cse([tau, nxt, eta, rho, s])
     return ca.Function(
-        f"rprs_{controller}_law",
+        f"rprs_{law.name}_law",
         [mu, dmu, ref, state],
         outs,
         ["mu_meas", "dmu_meas", "ref", "state"],
         ["tau", "state_next", "eta", "rho", "s"],
     )
-
-
-def observer_function(controller: str, gains: Gains = Gains()):
-    """eta = Gamma Z from the state [E, Z], as the law forms it (SX Function ``rprs_<c>_observer``)."""
-    import casadi as ca
-
-    state = ca.SX.sym("state", N_STATE)
-    gamma = ca.DM(gains.vector(controller)[24:30])
-    return ca.Function(f"rprs_{controller}_observer", [state], [gamma * state[6:]], ["state"], ["eta"])
 
 
 def flop_count(fn) -> dict:
@@ -217,44 +200,62 @@ def _joint_list(robot: Robot) -> str:
     return ", ".join(f"{', '.join(names)} ({unit})" for unit, names in groups)
 
 
-def _header(c: str, m: dict, geom, p_hat: np.ndarray) -> str:
+PAPER_LAW_TEXT = {
+    "ctc": " *     tau = M^(mu) (ddmu_r + KP e + KD de) + C^(mu, dmu) dmu + g^(mu)",
+    "pcwo": " *     tau = M^(mu) (ddmu_r + 2 Lam de + Lam^2 e + K xi) + C^(mu, dmu) dmu + g^(mu)",
+    "pc": " *     tau = M^(mu) (ddmu_r + 2 Lam de + Lam^2 e + K xi + eta) + C^(mu, dmu) dmu + g^(mu)",
+}
+
+
+def _law_text(law: ControlLaw) -> str:
+    """The header's lines on what the law computes: the paper's formula, or where a user's law was written."""
+    if LAWS.get(law.name) == law and law.name in PAPER_LAW_TEXT:
+        return f""" * The law, with e = mu_r - mu, de = dmu_r - dmu (mu, dmu as measured):
+ *     xi  = de + 2 Lam e + Lam^2 E,     eta = Gamma Z,
+{PAPER_LAW_TEXT[law.name]}
+ *     E  <- E + Ts e,     Z <- Z + Ts xi,     rho = J(mu)^-T tau
+ * where M^, C^, g^ are the task-space model with the estimated inertias, J = dq/dmu."""
+    fn = law.law
+    where = f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', getattr(fn, '__name__', 'law'))}"
+    return f""" * The law is {where}, written in Python as CasADi expressions (rprs.control.ControlLaw),
+ * with a state of {law.n_state} doubles; rho = J(mu)^-T tau, J = dq/dmu."""
+
+
+def _header(law: ControlLaw, m: dict, geom, p_hat: np.ndarray) -> str:
+    c = law.name
     C = c.upper()
     robot = robot_of(geom)
-    gains = ", ".join(f"{k} = {_fmt(v)} {UNITS[k]}" for k, v in m["gains"].items())
+    units = law.units or {}
+    gains = ", ".join(f"{k} = {v!r}{' ' + units[k] if k in units else ''}" for k, v in m["gains"].items()) or "none"
     est = "\n".join(f" *                   {name:8s} {_fmt(v)}" for name, v in zip(robot.inertia.FIELDS, p_hat))
-    law = {
-        "ctc": " *     tau = M^(mu) (ddmu_r + KP e + KD de) + C^(mu, dmu) dmu + g^(mu)",
-        "pcwo": " *     tau = M^(mu) (ddmu_r + 2 Lam de + Lam^2 e + K xi) + C^(mu, dmu) dmu + g^(mu)",
-        "pc": " *     tau = M^(mu) (ddmu_r + 2 Lam de + Lam^2 e + K xi + eta) + C^(mu, dmu) dmu + g^(mu)",
-    }[c]
+    n = law.n_state
+    state = f"double state[RPRS_{C}_N_STATE]" if n else "double *state"
     what = f"the {robot.title}"
+    paper = "[E (6): integral of e (m s, rad s), Z (6): integral of xi (m, rad)]"
+    state_text = paper if c in PAPER_LAW_TEXT else f"the law's own {n} doubles"
     return f"""/* rprs_{c}.h: the {C} control law of {what}, as standalone C.
  *
  * Generated by rprs {m["rprs_version"]} with CasADi {m["casadi_version"]} ('rprs export-controller').
- * The law is the toolkit's own (rprs.control.laws.control_law, SPEC sections 4 and 5) with the
+ * The law is rprs.control.ControlLaw {c!r} (SPEC sections 4 and 5 for the paper's) with the
  * constants below baked into rprs_{c}.c. 'rprs simulate --controller-lib DIR' runs it in place of
  * the built-in law, and refuses sources that no longer match their manifest, rprs_{c}.json.
  *
  * Constants
- *   controller      {NAMES[c]}
- *   gains           {gains} (each times the 6 x 6 identity)
+ *   controller      {law.title}
+ *   gains           {gains}{" (each times the 6 x 6 identity)" if c in PAPER_LAW_TEXT else ""}
  *   estimate scale  {_fmt(m["estimate_scale"])}: the controller's masses and inertias are the design's times this
  *   model estimate  (SI: masses in kg, inertias in kg m^2, offsets in m)
 {est}
  *   design          {m["design"]}: {design_text(geom)}
- *   Ts              {_fmt(m["Ts"])} s: the control period; the integrators advance by Ts every call
+ *   Ts              {_fmt(m["Ts"])} s: the control period; the law's state advances by one period every call
  *
- * The law, with e = mu_r - mu, de = dmu_r - dmu (mu, dmu as measured):
- *     xi  = de + 2 Lam e + Lam^2 E,     eta = Gamma Z,
-{law}
- *     E  <- E + Ts e,     Z <- Z + Ts xi,     rho = J(mu)^-T tau
- * where M^, C^, g^ are the task-space model with the estimated inertias, J = dq/dmu.
+{_law_text(law)}
  *
  * Arrays (SI units; all double):
  *   mu      [Px, Py, Pz (m), alpha, beta, gamma (rad)], R = Rz(alpha) Ry(beta) Rx(gamma)
  *   dmu     its rate [m/s x3, rad/s x3]
  *   ref     [mu_r (6), dmu_r (6), ddmu_r (6)]: the reference pose, rate and acceleration (m/s^2, rad/s^2)
- *   state   [E (6): integral of e (m s, rad s), Z (6): integral of xi (m, rad)]; zero at the start
+ *   state   {state_text}; zero at the start
  *   tau     task-space effort [Fx, Fy, Fz (N), then N m about alpha, beta, gamma]
  *   rho     joint efforts J^-T tau in q = [{_joint_list(robot)}]
  *
@@ -269,7 +270,7 @@ def _header(c: str, m: dict, geom, p_hat: np.ndarray) -> str:
 extern "C" {{
 #endif
 
-#define RPRS_{C}_N_STATE {N_STATE}  /* doubles of the law's state: E then Z */
+#define RPRS_{C}_N_STATE {n}  /* doubles of the law's state */
 #define RPRS_{C}_SZ_W {m["sizes"]["sz_w"]}  /* doubles of static work inside rprs_{c}.c */
 #define RPRS_{C}_TS {_fmt(m["Ts"])}  /* s, the control period the law was built for */
 #define RPRS_{C}_S_SINGULAR {_fmt(m["s_singular"])}  /* |det J / det J(mu_home)| below this: J singular */
@@ -280,18 +281,19 @@ extern "C" {{
 #define RPRS_{C}_NOT_FINITE 3  /* the law's result not finite (mu is not a pose of the robot): tau = rho = 0,
                                   state kept */
 
-/* Zero the state (E = Z = 0): call once before the first step, with the robot at rest. */
-void rprs_{c}_reset(double state[RPRS_{C}_N_STATE]);
+/* Zero the state: call once before the first step, with the robot at rest. */
+void rprs_{c}_reset({state});
 
 /* One control step: from what was measured at this sample and the reference, the efforts to hold over
  * the next Ts. Advances the state. Returns RPRS_{C}_OK (0) or one of the codes above; it never writes
  * NaN or infinity into tau or rho. */
 int rprs_{c}_step(const double mu_meas[6], const double dmu_meas[6], const double ref[18],
-                 double state[RPRS_{C}_N_STATE], double tau[6], double rho[6]);
+                 {state}, double tau[6], double rho[6]);
 
-/* The observer's disturbance estimate eta = Gamma Z at this state, which the next step adds to the
- * commanded acceleration (m/s^2 x3, rad/s^2 x3); zero for CTC and PCWO. */
-void rprs_{c}_eta(const double state[RPRS_{C}_N_STATE], double eta[6]);
+/* The law's disturbance estimate eta_hat of the last rprs_{c}_step (for the paper's PC Gamma Z before
+ * that step's update; m/s^2 x3, rad/s^2 x3): zero after a reset, after a step that returned
+ * RPRS_{C}_BAD_INPUT or RPRS_{C}_NOT_FINITE, and for a law without an observer. */
+void rprs_{c}_last_eta(double eta[6]);
 
 /* The sizes this library was built with, RPRS_{C}_N_STATE and RPRS_{C}_SZ_W: a loader allocates the
  * state from these ('rprs simulate --controller-lib' does), never from a manifest. */
@@ -306,11 +308,15 @@ int rprs_{c}_sz_w(void);
 """
 
 
-def _wrapper(c: str, law, obs) -> str:
+def _wrapper(law: ControlLaw, fn) -> str:
+    c = law.name
     C = c.upper()
+    n = law.n_state
+    state = f"double state[RPRS_{C}_N_STATE]" if n else "double *state"
+    held = f"RPRS_{C}_N_STATE" if n else "1"  # a static array of at least one double
     return f"""
 /* ---------------------------------------------------------------------------------------------------
- * The wrapper (hand-written in rprs.control.export): the one call of rprs_{c}.h over the generated law.
+ * The wrapper (hand-written in rprs.control.export): the calls of rprs_{c}.h over the generated law.
  * It needs <math.h> only (isfinite, fabs); copies are plain loops, so not even memcpy is linked.
  * ------------------------------------------------------------------------------------------------- */
 #include <math.h>
@@ -318,6 +324,9 @@ def _wrapper(c: str, law, obs) -> str:
 
 /* CasADi's work for the law, static: no stack frame of hundreds of doubles, no malloc. */
 static double rprs_{c}_w[RPRS_{C}_SZ_W];
+
+/* The disturbance estimate of the last step (rprs_{c}_last_eta). */
+static double rprs_{c}_eta_last[6];
 
 static int rprs_{c}_finite(const double *x, int n) {{
   int i;
@@ -332,30 +341,33 @@ static void rprs_{c}_copy(double *to, const double *from, int n) {{
   for (i = 0; i < n; ++i) to[i] = from ? from[i] : 0.0;
 }}
 
-void rprs_{c}_reset(double state[RPRS_{C}_N_STATE]) {{
+void rprs_{c}_reset({state}) {{
   if (state) rprs_{c}_copy(state, 0, RPRS_{C}_N_STATE);
+  rprs_{c}_copy(rprs_{c}_eta_last, 0, 6);
 }}
 
 int rprs_{c}_step(const double mu_meas[6], const double dmu_meas[6], const double ref[18],
-                 double state[RPRS_{C}_N_STATE], double tau[6], double rho[6]) {{
-  static const double *arg[{law.sz_arg()}];
-  static double *res[{law.sz_res()}];
-  static double tau_c[6], next[RPRS_{C}_N_STATE], eta[6], rho_c[6], s;
+                 {state}, double tau[6], double rho[6]) {{
+  static const double *arg[{fn.sz_arg()}];
+  static double *res[{fn.sz_res()}];
+  static double tau_c[6], next[{held}], eta[6], rho_c[6], s;
   if (tau) rprs_{c}_copy(tau, 0, 6);
   if (rho) rprs_{c}_copy(rho, 0, 6);
-  if (!mu_meas || !dmu_meas || !ref || !state || !tau || !rho) return RPRS_{C}_BAD_INPUT;
+  rprs_{c}_copy(rprs_{c}_eta_last, 0, 6);
+  if (!mu_meas || !dmu_meas || !ref || (!state && RPRS_{C}_N_STATE) || !tau || !rho) return RPRS_{C}_BAD_INPUT;
   if (!rprs_{c}_finite(mu_meas, 6) || !rprs_{c}_finite(dmu_meas, 6) || !rprs_{c}_finite(ref, 18)
       || !rprs_{c}_finite(state, RPRS_{C}_N_STATE)) {{
     return RPRS_{C}_BAD_INPUT;
   }}
   arg[0] = mu_meas; arg[1] = dmu_meas; arg[2] = ref; arg[3] = state;
   res[0] = tau_c; res[1] = next; res[2] = eta; res[3] = rho_c; res[4] = &s;
-  if ({law.name()}(arg, res, 0, rprs_{c}_w, 0) != 0 || !rprs_{c}_finite(tau_c, 6)
-      || !rprs_{c}_finite(next, RPRS_{C}_N_STATE)) {{
+  if ({fn.name()}(arg, res, 0, rprs_{c}_w, 0) != 0 || !rprs_{c}_finite(tau_c, 6)
+      || !rprs_{c}_finite(next, RPRS_{C}_N_STATE) || !rprs_{c}_finite(eta, 6)) {{
     return RPRS_{C}_NOT_FINITE;
   }}
   rprs_{c}_copy(tau, tau_c, 6);
   rprs_{c}_copy(state, next, RPRS_{C}_N_STATE);
+  rprs_{c}_copy(rprs_{c}_eta_last, eta, 6);
   /* rho ~ tau / s near the forward singularity; where s is (nearly) zero no joint effort holds the
      platform, and rho is reported as zero with the code, never as a huge or non-finite number. */
   if (!(fabs(s) >= RPRS_{C}_S_SINGULAR) || !rprs_{c}_finite(rho_c, 6)) return RPRS_{C}_SINGULAR;
@@ -363,13 +375,8 @@ int rprs_{c}_step(const double mu_meas[6], const double dmu_meas[6], const doubl
   return RPRS_{C}_OK;
 }}
 
-void rprs_{c}_eta(const double state[RPRS_{C}_N_STATE], double eta[6]) {{
-  static const double *arg[{obs.sz_arg()}];
-  static double *res[{obs.sz_res()}];
-  if (!state || !eta) return;
-  arg[0] = state;
-  res[0] = eta;
-  {obs.name()}(arg, res, 0, rprs_{c}_w, 0);
+void rprs_{c}_last_eta(double eta[6]) {{
+  if (eta) rprs_{c}_copy(eta, rprs_{c}_eta_last, 6);
 }}
 
 int rprs_{c}_n_state(void) {{ return RPRS_{C}_N_STATE; }}
@@ -378,24 +385,24 @@ int rprs_{c}_sz_w(void) {{ return RPRS_{C}_SZ_W; }}
 """
 
 
-def _source(c: str, law, obs, robot: Robot) -> str:
+def _source(law: ControlLaw, fn, robot: Robot) -> str:
     import tempfile
 
     import casadi as ca
 
+    c = law.name
     name = f"rprs_{c}_casadi"
     # avoid_stack: CasADi's temporaries go to the work array w (static in the wrapper) rather than
     # hundreds of locals on the stack, so the memory a step needs is fixed and stated in the header.
     gen = ca.CodeGenerator(f"{name}.c", {"with_header": False, "with_export": False, "avoid_stack": True})
-    gen.add(law)
-    gen.add(obs)
+    gen.add(fn)
     with tempfile.TemporaryDirectory() as tmp:
         gen.generate(tmp + "/")
         generated = Path(tmp, f"{name}.c").read_text()
     return f"""/* rprs_{c}.c: the {c.upper()} control law of the {robot.title}, generated by rprs (see rprs_{c}.h). */
 
-/* CasADi's calling convention passes integer work, a memory slot and, for the observer, real work
- * that this law does not use: the unused-parameter warning is silenced for the generated part only. */
+/* CasADi's calling convention passes integer work and a memory slot that this law does not use:
+ * the unused-parameter warning is silenced for the generated part only. */
 #if defined(__GNUC__)
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-parameter"
@@ -405,7 +412,7 @@ def _source(c: str, law, obs, robot: Robot) -> str:
 #if defined(__GNUC__)
 #pragma GCC diagnostic pop
 #endif
-{_wrapper(c, law, obs)}"""
+{_wrapper(law, fn)}"""
 
 
 def _makefile(c: str) -> str:
@@ -506,7 +513,7 @@ static int read_rows(const char *name) {{
   return n;
 }}
 
-static double step_row(const double *row, double state[RPRS_{C}_N_STATE], double tau[6], double rho[6],
+static double step_row(const double *row, double *state, double tau[6], double rho[6],
                        int *code) {{
   *code = rprs_{c}_step(row, row + 6, row + 12, state, tau, rho);
   return tau[0];
@@ -515,7 +522,7 @@ static double step_row(const double *row, double state[RPRS_{C}_N_STATE], double
 int main(int argc, char **argv) {{
   const char *name = "reference.csv";
   int quiet = 0, bench = 0, n, k, i, code, faults = 0;
-  double state[RPRS_{C}_N_STATE], tau[6], rho[6], diff[6] = {{0}}, scale[6] = {{0}}, worst = 0;
+  double state[RPRS_{C}_N_STATE + 1], tau[6], rho[6], diff[6] = {{0}}, scale[6] = {{0}}, worst = 0;
   for (i = 1; i < argc; ++i) {{
     if (strcmp(argv[i], "-q") == 0) {{
       quiet = 1;
@@ -579,12 +586,12 @@ def _sha(text: str) -> str:
 
 
 def generate(
-    controller: str,
+    controller,
     geom,
     *,
     estimate_scale: float = 0.9,
     inertia=None,
-    gains: Gains = Gains(),
+    gains=None,
     Ts: float = TS,
     design: str | None = None,
     path="polygon",
@@ -593,8 +600,9 @@ def generate(
 ) -> tuple[dict[str, str], dict]:
     """The exported files' text by name, and the manifest; writes nothing (see ``export_controller``).
 
-    ``geom`` is any robot's design, ``inertia`` its true bodies (default its robot's own), which the
-    estimate scales; the reference run follows ``path`` (a name or a ReferencePath) raised by
+    ``controller`` is a ``laws.ControlLaw`` or the name of one of the paper's, ``gains`` its parameters
+    (``ControlLaw.values``). ``geom`` is any robot's design, ``inertia`` its true bodies (default its
+    robot's own), which the estimate scales; the reference run follows ``path`` (a name or a ReferencePath) raised by
     ``shift_z`` m (``reference_path``: the 6-UPS's paths are SPEC section 6's 0.30 m higher). The
     manifest names the robot ("robot"), and ``load_law`` refuses the law for another robot's design.
 
@@ -611,19 +619,20 @@ def generate(
 
     from rprs.util import version
 
-    check(controller, Ts)
+    the_law = law_named(controller)
+    check(the_law, Ts)
     check_steps(steps)
-    c = controller
+    c = the_law.name
+    values = the_law.values(gains)  # ValueError for a parameter the law does not have
     robot = robot_of(geom)
     inertia = robot.inertia() if inertia is None else inertia
     p_hat = inertia.scaled(estimate_scale).vector()
-    law = law_function(c, geom, p_hat, gains, Ts)
-    obs = observer_function(c, gains)
-    if law.sz_iw() or obs.sz_iw():
+    law = law_function(the_law, geom, p_hat, gains, Ts)
+    if law.sz_iw():
         raise RuntimeError("the generated law needs integer work; the wrapper provides none")
     the_path = reference_path(path, shift_z)
     rec = recorded_run(
-        c, geom, estimate_scale=estimate_scale, inertia=inertia, gains=gains, Ts=Ts, path=the_path, steps=steps
+        the_law, geom, estimate_scale=estimate_scale, inertia=inertia, gains=gains, Ts=Ts, path=the_path, steps=steps
     )
     # The path as the user named it (SPEC's by name, a trajectory by its file), else the path's own name.
     reference = {"file": REFERENCE, "path": path if isinstance(path, str) else the_path.name, "steps": steps}
@@ -642,17 +651,17 @@ def generate(
         "estimate_scale": float(estimate_scale),
         "inertia": inertia.as_dict(),
         "p_hat": p_hat.tolist(),
-        "gains": {k: float(getattr(gains, k)) for k in APPLIES[c]},
-        "gains_vector": gains.vector(c).tolist(),
+        "gains": manifest_gains(the_law, values),
+        "gains_vector": the_law.vector(gains).tolist(),
         "Ts": float(Ts),
         "s_singular": S_SINGULAR,
-        "sizes": {"n_state": N_STATE, "sz_w": int(max(law.sz_w(), obs.sz_w()))},
+        "sizes": {"n_state": the_law.n_state, "sz_w": int(law.sz_w())},
         "flops": flop_count(law),
         "reference": reference,
     }
     files = {
-        f"rprs_{c}.h": _header(c, manifest, geom, p_hat),
-        f"rprs_{c}.c": _source(c, law, obs, robot),
+        f"rprs_{c}.h": _header(the_law, manifest, geom, p_hat),
+        f"rprs_{c}.c": _source(the_law, law, robot),
         "example.c": _example(c, max(steps, REFERENCE_STEPS)),
         "Makefile": _makefile(c),
         REFERENCE: reference_csv(rec),
@@ -683,23 +692,27 @@ def check_export_dir(out) -> list[str]:
         return []
     if not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a folder")
-    known = {*SHARED_NAMES, *(n for c in CONTROLLERS for n in _export_names(c))}
+    laws = exported_laws(out)
+    known = {*SHARED_NAMES, *(n for c in laws for n in _export_names(c))}
     foreign = sorted(p.name for p in out.iterdir() if p.name not in known or p.is_symlink() or not p.is_file())
     if foreign:
         raise ValueError(
             f"--out {out} holds {', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}, which no export "
             "wrote; an export replaces its folder whole: give a new or empty folder, or an earlier export's"
         )
-    return [
-        name
-        for c in CONTROLLERS
-        if (out / f"rprs_{c}.json").is_file()
-        for name in _export_names(c)[:3]
-        if (out / name).is_file()
-    ]
+    return [name for c in laws for name in _export_names(c)[:3] if (out / name).is_file()]
 
 
-def export_controller(out, controller: str, geom, **kwargs) -> Export:
+def exported_laws(out) -> list[str]:
+    """The names of the laws exported into the folder ``out`` (those with a manifest rprs_<name>.json)."""
+    out = Path(out)
+    if not out.is_dir():
+        return []
+    names = (p.name[5:-5] for p in out.iterdir() if p.name.startswith("rprs_") and p.name.endswith(".json"))
+    return sorted(n for n in names if NAME.fullmatch(n) and (out / f"rprs_{n}.json").is_file())
+
+
+def export_controller(out, controller, geom, **kwargs) -> Export:
     """Generate the standalone C of a controller into the folder ``out`` (created if needed).
 
     The folder is written whole beside ``out`` and put in its place only when complete
@@ -711,7 +724,7 @@ def export_controller(out, controller: str, geom, **kwargs) -> Export:
     Parameters
     ----------
     out : folder to write into: new, empty or an earlier export (see ``check_export_dir``)
-    controller : "ctc", "pcwo" or "pc"
+    controller : a ``laws.ControlLaw``, or the name of one of the paper's ("ctc", "pcwo", "pc")
     geom : the design (any robot's)
     **kwargs : estimate_scale, inertia (the design's true inertia, which the estimate scales),
         gains, Ts (s), design (its name for the header), path, shift_z (m) and steps (the recorded
@@ -721,9 +734,10 @@ def export_controller(out, controller: str, geom, **kwargs) -> Export:
     from rprs.util.jsonout import dumps
 
     out = Path(out)
-    keep = [name for name in check_export_dir(out) if not name.startswith(f"rprs_{controller}.")]
+    c = law_named(controller).name
+    keep = [name for name in check_export_dir(out) if not name.startswith(f"rprs_{c}.")]
     files, manifest = generate(controller, geom, **kwargs)
-    name = f"rprs_{controller}.json"
+    name = f"rprs_{c}.json"
     files = {**files, name: dumps(manifest, indent=2) + "\n"}
     with staged_dir(out) as tmp:
         for kept in keep:
@@ -743,11 +757,9 @@ __all__ = [
     "SHARED_NAMES",
     "MAX_REFERENCE_STEPS",
     "WARNING_FLAGS",
-    "UNITS",
-    "NAMES",
     "check_steps",
     "law_function",
-    "observer_function",
+    "exported_laws",
     "flop_count",
     "Export",
     "generate",

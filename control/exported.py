@@ -24,10 +24,12 @@ import numpy as np
 from rprs.dynamics.robot import get, robot_of
 from rprs.util.files import Untrusted, open_trusted_dir, read_trusted
 
-from .laws import CONTROLLERS, N_STATE, TS, Gains
+from .laws import LAWS, NAME, TS, ControlLaw, Gains, check_period
 from .plants import library_name
 
-FORMAT = "rprs-controller/2"  # /2: the library states its own sizes (rprs_<c>_n_state, rprs_<c>_sz_w)
+# /2: the library states its own sizes (rprs_<c>_n_state, rprs_<c>_sz_w); /3: any ControlLaw, whose
+# disturbance estimate is read after the step (rprs_<c>_last_eta)
+FORMAT = "rprs-controller/3"
 
 
 STATUS = {0: "ok", 1: "bad_input", 2: "singular", 3: "not_finite"}
@@ -38,15 +40,18 @@ STATUS = {0: "ok", 1: "bad_input", 2: "singular", 3: "not_finite"}
 LIB_FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-fPIC", "-shared"]
 
 
-# Which gains each controller uses (Gains field names); the others are zero in its law.
-APPLIES = {"ctc": ("KP", "KD"), "pcwo": ("K", "Lam"), "pc": ("K", "Lam", "Gamma")}
+def check(controller, Ts: float) -> None:
+    """ValueError for a controller that is neither a ``ControlLaw`` nor a law's name, or a bad period."""
+    if not isinstance(controller, ControlLaw) and not (isinstance(controller, str) and NAME.fullmatch(controller)):
+        raise ValueError(
+            f"controller must be one of {', '.join(LAWS)}, a ControlLaw or an exported law's name, got {controller!r}"
+        )
+    check_period(Ts)
 
 
-def check(controller: str, Ts: float) -> None:
-    if controller not in CONTROLLERS:
-        raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
-    if not (math.isfinite(Ts) and 1e-6 <= Ts <= 0.1):
-        raise ValueError(f"Ts must be a control period within [1 us, 100 ms], got {Ts}")
+def manifest_gains(law: ControlLaw, values: dict) -> dict:
+    """The free parameters of a law as its manifest gives them: a number where every entry is the same, else a list."""
+    return {k: float(values[k][0]) if np.all(values[k] == values[k][0]) else values[k].tolist() for k in law.free}
 
 
 def design_text(geom) -> str:
@@ -103,8 +108,17 @@ def _manifest_problem(m: dict, c: str) -> str | None:
         if not real(m.get(key)):
             return f"{key!r} is not a finite number"
     gains = m.get("gains")
-    if not isinstance(gains, dict) or set(gains) != set(APPLIES[c]) or not all(map(real, gains.values())):
-        return f"'gains' must give {', '.join(APPLIES[c])} as finite numbers"
+    want = LAWS[c].free if c in LAWS else None
+
+    def values(v) -> bool:
+        return real(v) or (isinstance(v, list) and bool(v) and all(map(real, v)))
+
+    if (
+        not isinstance(gains, dict)
+        or (want is not None and set(gains) != set(want))
+        or not all(map(values, gains.values()))
+    ):
+        return f"'gains' must give {', '.join(want) if want else 'the law parameters'} as finite numbers"
     name = m.get("robot", "rprs")  # an export from before the robots were named is the 3-RPRS's
     try:
         robot = get(name)
@@ -214,7 +228,8 @@ class ExportedLaw:
     def __init__(self, lib: Path, manifest: dict, folder=None):
         self.manifest = manifest
         self.controller, self.Ts = manifest["controller"], float(manifest["Ts"])
-        self.gains = Gains(**manifest["gains"])
+        # The paper's laws' gains as Gains; another law's as the mapping of its free parameters.
+        self.gains = Gains(**manifest["gains"]) if self.controller in LAWS else dict(manifest["gains"])
         self.library = lib
         self.folder = None if folder is None else Path(folder)
         self._dll = ctypes.CDLL(str(lib))
@@ -232,16 +247,22 @@ class ExportedLaw:
             fn.argtypes, fn.restype = [], ctypes.c_int
             self.sizes[key] = int(fn())
         n = self.sizes["n_state"]
-        if n != N_STATE:  # rprs_<c>_eta reads E and Z, 12 doubles, whatever the library says
-            raise ValueError(f"{lib.name} has a state of {n} doubles, not the law's {N_STATE} (E, Z): export it again")
+        paper = LAWS.get(c)
+        if paper is not None and n != paper.n_state:
+            raise ValueError(
+                f"{lib.name} has a state of {n} doubles, not the {c} law's {paper.n_state}: export it again"
+            )
         # Raw pointers, with the shapes checked in step(): ndpointer's checks would cost more than the law.
         self._step = getattr(self._dll, f"rprs_{c}_step")
         self._step.argtypes = [ctypes.c_void_p] * 6
         self._step.restype = ctypes.c_int
-        self._eta = getattr(self._dll, f"rprs_{c}_eta")
-        self._eta.argtypes = [ctypes.c_void_p] * 2
+        try:
+            self._eta = getattr(self._dll, f"rprs_{c}_last_eta")
+        except AttributeError:
+            raise ValueError(f"{lib.name} has no rprs_{c}_last_eta: export the law again") from None
+        self._eta.argtypes = [ctypes.c_void_p]
         self._eta.restype = None
-        self._state = np.zeros(n)  # the C law writes it in place: never rebound
+        self._state = np.zeros(max(n, 1))[:n]  # the C law writes it in place: never rebound
         self._state_ptr = self._state.ctypes.data
         self.last_status, self.last_rho = 0, np.zeros(6)
         self.status_counts: Counter = Counter()
@@ -265,15 +286,49 @@ class ExportedLaw:
             raise ValueError(f"step takes mu_m (6,), dmu_m (6,) and ref (18,), got {mu.shape}, {dmu.shape}, {r.shape}")
         tau, rho, eta = np.empty(6), np.empty(6), np.empty(6)
         with self._lock:
-            self._eta(self._state_ptr, eta.ctypes.data)
             code = int(
                 self._step(
                     mu.ctypes.data, dmu.ctypes.data, r.ctypes.data, self._state_ptr, tau.ctypes.data, rho.ctypes.data
                 )
             )
+            self._eta(eta.ctypes.data)
         self.last_status, self.last_rho = code, rho
         self.status_counts[STATUS.get(code, str(code))] += 1
         return tau, eta
+
+    def stepped(self) -> SteppedLaw:
+        """This law stepped from Python, a call a step (it offers no ``c_calls``): the reference that the
+        loops in C are held to, and the way an exported law ran before they existed."""
+        return SteppedLaw(self)
+
+    def c_calls(self):
+        """What a loop in C needs to run this law itself: the addresses of ``rprs_<c>_step`` and
+        ``rprs_<c>_last_eta``, the state array they advance (in place) and the lock to hold meanwhile."""
+        address = ctypes.cast(self._step, ctypes.c_void_p).value, ctypes.cast(self._eta, ctypes.c_void_p).value
+        return address[0], address[1], self._state, self._lock
+
+    def count(self, codes, last_rho=None) -> None:
+        """Record the return codes of steps a loop in C ran (``c_calls``), as ``step`` records its own."""
+        codes = np.asarray(codes)
+        for code, n in zip(*np.unique(codes, return_counts=True)):
+            self.status_counts[STATUS.get(int(code), str(int(code)))] += int(n)
+        if len(codes):
+            self.last_status = int(codes[-1])
+            if last_rho is not None:
+                self.last_rho = np.array(last_rho, dtype=float) if self.last_status == 0 else np.zeros(6)
+
+
+class SteppedLaw:
+    """An exported law stepped from Python (``ExportedLaw.stepped``): ``reset`` and ``step`` are the law's own."""
+
+    def __init__(self, law: ExportedLaw):
+        self.law, self.controller, self.Ts = law, law.controller, law.Ts
+
+    def reset(self) -> None:
+        self.law.reset()
+
+    def step(self, mu_m, dmu_m, ref):
+        return self.law.step(mu_m, dmu_m, ref)
 
 
 def build_library(folder, controller: str) -> Path:
@@ -293,14 +348,14 @@ def _build(sources: dict[str, bytes], controller: str, robot: str = "rprs") -> P
     return codegen.c_library(sources[f"rprs_{controller}.c"], name, header, LIB_FLAGS)
 
 
-def load_law(folder, controller: str, geom, *, Ts: float = TS, p_hat=None) -> ExportedLaw:
+def load_law(folder, controller, geom, *, Ts: float = TS, p_hat=None) -> ExportedLaw:
     """The law exported into ``folder``, built and loaded, for a simulation of ``controller`` on ``geom``.
 
     Parameters
     ----------
     folder : what ``rprs export-controller --out`` wrote; it and the files read from it must be the
         user's own (or root's) and writable by nobody else
-    controller : the controller the simulation runs; the folder must hold its law
+    controller : the law the simulation runs (its name, or a ``ControlLaw``); the folder must hold its export
     geom : the simulation's design (any robot's); the law must have been exported for it
     Ts : the simulation's control period, s; the law's must be the same
     p_hat : (robot.n_p,) the model estimate the simulation would give its controller; when given, the
@@ -316,6 +371,7 @@ def load_law(folder, controller: str, geom, *, Ts: float = TS, p_hat=None) -> Ex
         When there is no C compiler, or the sources do not compile.
     """
     check(controller, Ts)
+    controller = controller.name if isinstance(controller, ControlLaw) else controller
     m, sources = read_export(folder, controller)
     robot, theirs = robot_of(geom), get(m.get("robot", "rprs"))
     if theirs is not robot:
@@ -372,13 +428,14 @@ __all__ = [
     "FORMAT",
     "STATUS",
     "LIB_FLAGS",
-    "APPLIES",
+    "manifest_gains",
     "check",
     "design_text",
     "private_mode",
     "read_export",
     "read_manifest",
     "ExportedLaw",
+    "SteppedLaw",
     "build_library",
     "load_law",
 ]

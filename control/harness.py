@@ -27,7 +27,7 @@ from rprs.util.runtime import interrupted
 
 from . import stop as rule
 from .disturbances import Disturbances, Noise
-from .laws import CONTROLLERS, TS, Gains
+from .laws import NAME, TS, ControlLaw, law_named
 from .plants import LOOPS, PLANT_TYPES, LawInputs, PlantOptions, plant_type
 from .results import GuardStop, RunStats, SimulationResult, table_columns
 from .stop import RHO_LIMIT
@@ -107,7 +107,7 @@ def guard(mu: np.ndarray, geom, s=None, s0=None, rho=None, rho_limit=None):
 
 def simulate(
     path,
-    controller: str = "pc",
+    controller: str | ControlLaw = "pc",
     geom: Geometry = DESIGNS["paper-W3"],
     *,
     plant="casadi",
@@ -118,7 +118,7 @@ def simulate(
     friction: Friction = Friction(),
     disturbances: Disturbances = Disturbances(),
     seed: int = 0,
-    gains: Gains = Gains(),
+    gains=None,
     constant_disturbance=None,
     Ts: float = TS,
     compiled: bool = True,
@@ -134,7 +134,8 @@ def simulate(
     Parameters
     ----------
     path : a callable t -> (mu_r, dmu_r, ddmu_r), e.g. rprs.dynamics.paths.Circle()
-    controller : "ctc", "pcwo" or "pc"
+    controller : the control law: a ``laws.ControlLaw`` (a user's own), or the name of one of the
+        paper's, "ctc", "pcwo" or "pc" (``laws.LAWS``)
     geom : the design, any robot's (its robot comes from it; default the 3-RPRS's paper-W3)
     plant : a name of ``plants.PLANT_TYPES``, "casadi" (the task-space model) or "mujoco" (the
         closed chain, driven through its joints; it stops at a forward-singularity crossing), or
@@ -147,6 +148,8 @@ def simulate(
     friction : ``params.Friction``; each joint takes its kind's viscous and Coulomb terms
     disturbances : which of SPEC's disturbances are on (Disturbances.off() is deterministic mode)
     seed : seeds the one Generator of every random draw
+    gains : the law's parameters: None (its defaults; Table 3 for the paper's laws), a mapping of
+        parameter names to values, or ``laws.Gains`` (``ControlLaw.values``)
     constant_disturbance : (6,) effort added at every step, N and N m (for observer tests)
     Ts : control period, s (SPEC: 1 ms); another value compiles another loop
     rho_limit : joint effort (N m or N) at which a joint-actuated plant stops; default
@@ -157,9 +160,11 @@ def simulate(
         (``SimulationResult.csv`` says where the rows went); an interrupted one writes nothing
     progress : called with (steps done, steps in all) after each chunk
     limits : the robot's reach limits the design margins are reported against (default its own)
-    law : an external control law in place of the built-in one (e.g. the exported C of
+    law : an external control law in place of the compiled one (e.g. the exported C of
         ``rprs.control.exported.load_law``): an object with ``reset()`` and
-        ``step(mu_m, dmu_m, ref) -> (tau_c, eta_hat)``; everything else is unchanged
+        ``step(mu_m, dmu_m, ref) -> (tau_c, eta_hat)``; everything else is unchanged. An exported
+        law runs inside the compiled loop of either plant (``c_calls``); another object is stepped
+        from Python
     mujoco_loop : how plant="mujoco" runs its control periods: "auto" (in C, else in Python
         with a one-line message), "c" (in C, or RuntimeError) or "python"; the same numbers
         either way (see ``mujoco_plant.MujocoPlant``)
@@ -185,10 +190,15 @@ def simulate(
     for what, value, want in (("inertia", inertia, robot.inertia), ("limits", limits, robot.limits)):
         if not isinstance(value, want):
             raise ValueError(f"{what}: a design of the {robot.title} takes {want.__name__}, got {type(value).__name__}")
-    n = _checked_steps(path, controller, duration, Ts, mujoco_loop, law, streamed=out is not None)
+    # An external law is its own: the run's controller only names it.
+    control = law_named(controller) if law is None else None
+    name = _external_name(controller) if control is None else control.name
+    n = _checked_steps(path, name, duration, Ts, mujoco_loop, law, streamed=out is not None)
     factory = plant_type(plant) if isinstance(plant, str) else plant
     plant_inertia = inertia.with_payload(payload)
-    inputs = LawInputs(geom.vector(), inertia.scaled(estimate_scale).vector(), gains.vector(controller), Ts)
+    p_hat = inertia.scaled(estimate_scale).vector()
+    params = np.zeros(0) if control is None else control.vector(gains)
+    inputs = LawInputs(geom.vector(), p_hat, params, Ts, control)
     inertia.warn_if_not_rigid()
     mu0 = _start_pose(path, geom, limits)
     rho_limit = RHO_LIMIT if rho_limit is None else rho_limit
@@ -218,12 +228,13 @@ def simulate(
         "seed": seed,
         "disturbances": disturbances,
         "gains": gains,
+        "law": control,
         "Ts": Ts,
         **(plant_info or {}),
     }
     return SimulationResult(
         stats,
-        controller,
+        name,
         getattr(path, "name", "path"),
         the_plant.name,
         stop=stop,
@@ -236,8 +247,6 @@ def simulate(
 
 def _checked_steps(path, controller, duration, Ts, mujoco_loop, law, streamed) -> int:
     """The run's number of control steps, after the checks that need no model (ValueError if one fails)."""
-    if controller not in CONTROLLERS:
-        raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got {controller!r}")
     if mujoco_loop not in LOOPS:
         raise ValueError(f"mujoco_loop must be one of {', '.join(LOOPS)}, got {mujoco_loop!r}")
     if not (math.isfinite(Ts) and 1e-6 <= Ts <= 0.1):
@@ -260,6 +269,15 @@ def _checked_steps(path, controller, duration, Ts, mujoco_loop, law, streamed) -
         if not math.isclose(getattr(law, "Ts", Ts), Ts, rel_tol=1e-12):
             raise ValueError(f"the external law was built for Ts = {law.Ts:g} s, but the run steps at Ts = {Ts:g} s")
     return n
+
+
+def _external_name(controller) -> str:
+    """The name of the law a run with an external law labels its result with (ValueError if it is none)."""
+    if isinstance(controller, ControlLaw):
+        return controller.name
+    if isinstance(controller, str) and NAME.fullmatch(controller):
+        return controller
+    raise ValueError(f"controller must name the external law (a law's name or a ControlLaw), got {controller!r}")
 
 
 def _start_pose(path, geom, limits) -> np.ndarray:

@@ -6,13 +6,14 @@ import os
 from typing import Any
 
 from .exported import ExportedLaw
+from .laws import ControlLaw
 
 
 class LawCrashed(RuntimeError):
     """The child process that ran an external law ended without a result: the law crashed (a signal)."""
 
 
-def simulate_isolated(path, controller: str, geom, *, law: ExportedLaw, **kwargs):
+def simulate_isolated(path, controller: str | ControlLaw, geom, *, law: ExportedLaw, **kwargs):
     """``harness.simulate(path, controller, geom, law=law, **kwargs)`` in a child process, for C that may crash.
 
     The child is a fork of this process, so it runs the same code on the same state, and the

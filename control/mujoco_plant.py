@@ -28,7 +28,7 @@ from rprs.dynamics.robot import get, robot_of
 from rprs.util.runtime import memo, warn_once
 
 from . import stop as rule
-from .laws import N_GAINS, TS, control_law
+from .laws import PC, TS, ControlLaw
 from .plants import CHUNK, LOOPS, Chunk, LawInputs, PlantOptions, library_name
 from .stop import RHO_LIMIT
 
@@ -141,7 +141,7 @@ def load(geom, inertia=None, timestep: float = 1e-3, **mjcf_options):
     mujoco.mj_setConst(model, data)  # MuJoCo 4 caches quantities derived from the inertias
     mujoco.mj_resetData(model, data)  # mj_setConst leaves qpos at zero: back to qpos0, assembled
     mujoco.mj_forward(model, data)
-    if not inertia.is_rigid_body_platform:
+    if not (inertia.is_rigid_body_platform or inertia.is_default_platform):  # Table 2's: documented, not warned
         warn_once(
             "mujoco platform inertia", "MuJoCo model: platform inertia written after compilation; no rigid body has it"
         )
@@ -176,33 +176,14 @@ def task_space_terms(model, data, geom, mu):
 # ----------------------------------------------------------------------------- co-simulation
 
 
-@memo
-def mujoco_controller(Ts: float = TS, layout=PSI, compiled: bool = True, robot: str = "rprs"):
-    """A robot's compiled law for the joint-space plant, one call a control period (every design of that robot).
+def _measured(meas, noise):
+    """The platform's measured state (SX): mu_m, dmu_m (with the noise), and the true mu, dmu.
 
-    Inputs: meas (13 = P, quaternion w x y z, linear velocity in the world frame, angular
-    velocity in the body frame), noise (12), ref (18), E, Z, geo (robot.n_geo), p_hat (robot.n_p),
-    gains (30), dist (6), s0 (s at the run's first sample; 0 until it is known), rho_limit (N m or N).
-    It converts the platform's state to mu and Euler rates, adds the measurement noise, applies
-    the same law as the task-space plant, and returns
-
-    - u = J(mu_m)^-T (tau_c + tau_d): what the actuators apply (the disturbance acts through them);
-    - rho = J(mu_m)^-T tau_c: the law's joint command at the measured pose (``results.RHO_DOC``);
-    - tau_c, E, Z, eta_hat, the noise-free mu and dmu, s(mu) at the true pose;
-    - stop: 1 where the stop rule ``stop.stops(s, s0, rho, rho_limit)`` fires, else 0.
+    meas (13) is P, the quaternion (w x y z), the linear velocity in the world frame and the angular
+    velocity in the body frame; mu's angles and their rates follow eq. 2.
     """
     import casadi as ca
 
-    from rprs.dynamics import codegen
-
-    rob = get(robot)
-    f = library(None, tuple(layout), compiled=False, robot=rob.name).symbolic
-    meas, noise, ref = ca.SX.sym("meas", 13), ca.SX.sym("noise", 12), ca.SX.sym("ref", 18)
-    E, Z, geo, ph, k, dist = (
-        ca.SX.sym(n, m)
-        for n, m in (("E", 6), ("Z", 6), ("geo", rob.n_geo), ("p_hat", rob.n_p), ("gains", N_GAINS), ("dist", 6))
-    )
-    s0, rho_limit = ca.SX.sym("s0"), ca.SX.sym("rho_limit")
     w, x, y, z = (meas[3 + i] for i in range(4))
     R = ca.vertcat(
         ca.horzcat(1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
@@ -216,20 +197,97 @@ def mujoco_controller(Ts: float = TS, layout=PSI, compiled: bool = True, robot: 
     Em = ca.Function("Em", [a], [ca.jacobian(w_b, ad)])(angles)
     mu = ca.vertcat(meas[:3], angles)
     dmu = ca.vertcat(meas[7:10], ca.solve(Em, meas[10:13]))
-    mu_m, dmu_m = mu + noise[:6], dmu + noise[6:]
-    tau_c, E_next, Z_next, eta = control_law(f, mu_m, dmu_m, ref, E, Z, geo, ph, k, Ts)
+    return mu + noise[:6], dmu + noise[6:], mu, dmu
+
+
+def _acted(f, mu_m, mu, tau_c, dist, geo, s0, rho_limit):
+    """What the actuators apply and what is recorded (SX): u, rho, s and the stop flag.
+
+    u = J(mu_m)^-T (tau_c + tau_d) (the disturbance acts through the actuators); rho = J(mu_m)^-T tau_c,
+    the law's joint command (``results.RHO_DOC``); s(mu) at the true pose; the stop flag is 1 where
+    ``stop.stops(s, s0, rho, rho_limit)`` fires.
+    """
     u = f["joint_efforts"](mu_m, tau_c + dist, geo)
     rho = f["joint_efforts"](mu_m, tau_c, geo)
     s = f["singularity"](mu, geo)
-    stop = rule.stops(s, s0, rho, rho_limit, rule.casadi_rule())
+    return u, rho, s, rule.stops(s, s0, rho, rho_limit, rule.casadi_rule())
+
+
+@memo
+def mujoco_controller(Ts: float = TS, layout=PSI, compiled: bool = True, robot: str = "rprs", law: ControlLaw = PC):
+    """A robot's compiled law for the joint-space plant, one call a control period (every design of that robot).
+
+    Inputs: meas (13 = P, quaternion w x y z, linear velocity in the world frame, angular
+    velocity in the body frame), noise (12), ref (18), state (law.n_state), geo (robot.n_geo),
+    p_hat (robot.n_p), gains (law.n_params), dist (6), s0 (s at the run's first sample; 0 until it
+    is known), rho_limit (N m or N). It converts the platform's state to mu and Euler rates, adds
+    the measurement noise, applies the same law as the task-space plant, and returns
+
+    - u = J(mu_m)^-T (tau_c + tau_d): what the actuators apply (the disturbance acts through them);
+    - rho = J(mu_m)^-T tau_c: the law's joint command at the measured pose (``results.RHO_DOC``);
+    - tau_c, state_next, eta_hat, the noise-free mu and dmu, s(mu) at the true pose;
+    - stop: 1 where the stop rule ``stop.stops(s, s0, rho, rho_limit)`` fires, else 0.
+    """
+    import casadi as ca
+
+    from rprs.dynamics import codegen
+
+    rob = get(robot)
+    f = library(None, tuple(layout), compiled=False, robot=rob.name).symbolic
+    meas, noise, ref = ca.SX.sym("meas", 13), ca.SX.sym("noise", 12), ca.SX.sym("ref", 18)
+    st, geo, ph, k, dist = (
+        ca.SX.sym(n, m)
+        for n, m in (
+            ("state", law.n_state),
+            ("geo", rob.n_geo),
+            ("p_hat", rob.n_p),
+            ("gains", law.n_params),
+            ("dist", 6),
+        )
+    )
+    s0, rho_limit = ca.SX.sym("s0"), ca.SX.sym("rho_limit")
+    mu_m, dmu_m, mu, dmu = _measured(meas, noise)
+    tau_c, st_next, eta = law.expressions(f, mu_m, dmu_m, ref, st, geo, ph, k, Ts)
+    u, rho, s, stop = _acted(f, mu_m, mu, tau_c, dist, geo, s0, rho_limit)
     fn = ca.Function(
         "mujoco_controller",
-        [meas, noise, ref, E, Z, geo, ph, k, dist, s0, rho_limit],
-        [u, rho, tau_c, E_next, Z_next, eta, mu, dmu, s, stop],
-        ["meas", "noise", "ref", "E", "Z", "geo", "p_hat", "gains", "dist", "s0", "rho_limit"],
-        ["u", "rho", "tau_c", "E_next", "Z_next", "eta_hat", "mu", "dmu", "s", "stop"],
+        [meas, noise, ref, st, geo, ph, k, dist, s0, rho_limit],
+        [u, rho, tau_c, st_next, eta, mu, dmu, s, stop],
+        ["meas", "noise", "ref", "state", "geo", "p_hat", "gains", "dist", "s0", "rho_limit"],
+        ["u", "rho", "tau_c", "state_next", "eta_hat", "mu", "dmu", "s", "stop"],
     )
-    return codegen.compile_library([fn], library_name(rob.name, "mujoco_controller"))[0] if compiled else fn
+    name = library_name(rob.name, f"{law.library_stem}mujoco_controller")
+    return codegen.compile_library([fn], name)[0] if compiled else fn
+
+
+@memo
+def external_parts(layout=PSI, compiled: bool = True, robot: str = "rprs"):
+    """The joint-space plant's loop around an exported law: (mujoco_measure, mujoco_act), compiled.
+
+    mujoco_measure: (meas, noise) -> (mu_m, dmu_m, mu, dmu); mujoco_act: (mu_m, mu, tau_c, dist, geo,
+    s0, rho_limit) -> (u, rho, s, stop), as ``mujoco_controller`` forms them around its own law.
+    """
+    import casadi as ca
+
+    from rprs.dynamics import codegen
+
+    rob = get(robot)
+    f = library(None, tuple(layout), compiled=False, robot=rob.name).symbolic
+    meas, noise = ca.SX.sym("meas", 13), ca.SX.sym("noise", 12)
+    measure = ca.Function(
+        "mujoco_measure", [meas, noise], list(_measured(meas, noise)), ["meas", "noise"], ["mu_m", "dmu_m", "mu", "dmu"]
+    )
+    mu_m, mu, tau_c, dist = (ca.SX.sym(n, 6) for n in ("mu_m", "mu", "tau_c", "dist"))
+    geo, s0, rho_limit = ca.SX.sym("geo", rob.n_geo), ca.SX.sym("s0"), ca.SX.sym("rho_limit")
+    act = ca.Function(
+        "mujoco_act",
+        [mu_m, mu, tau_c, dist, geo, s0, rho_limit],
+        list(_acted(f, mu_m, mu, tau_c, dist, geo, s0, rho_limit)),
+        ["mu_m", "mu", "tau_c", "dist", "geo", "s0", "rho_limit"],
+        ["u", "rho", "s", "stop"],
+    )
+    fns = [measure, act]
+    return tuple(codegen.compile_library(fns, library_name(rob.name, "mujoco_external")) if compiled else fns)
 
 
 def _mujoco_c_flags():
@@ -256,13 +314,17 @@ def _mujoco_c_flags():
 
 
 @memo
-def mujoco_loop(Ts: float = TS, layout=PSI, robot: str = "rprs"):
+def mujoco_loop(Ts: float = TS, layout=PSI, robot: str = "rprs", law: ControlLaw | None = PC):
     """A robot's co-simulation loop in C (``mujoco_loop.c``) with its controller's generated C, built once.
 
-    Returns the ctypes function ``rprs_mujoco_loop`` (see the C file for its arguments),
-    or a one-line reason why it is not available: no compiler, RPRS_NO_COMPILE, a failed
-    build or load (through ``codegen.shared_library``, cached with its SHA-256), or a
-    MuJoCo whose version differs from the headers the library was built with.
+    ``law`` is the law compiled in (``rprs_mujoco_loop``), or None for the loop around an exported
+    law (``rprs_mujoco_loop_external``, with ``external_parts``; the law's own C is called through the
+    pointers it is handed, so one library serves every exported law of the robot).
+
+    Returns the ctypes function (see the C file for its arguments), or a one-line reason why it is
+    not available: no compiler, RPRS_NO_COMPILE, a failed build or load (through
+    ``codegen.shared_library``, cached with its SHA-256), or a MuJoCo whose version differs from the
+    headers the library was built with.
     """
     import ctypes
     from importlib import resources
@@ -278,12 +340,19 @@ def mujoco_loop(Ts: float = TS, layout=PSI, robot: str = "rprs"):
         source = resources.files("rprs.control").joinpath("mujoco_loop.c").read_bytes()
     except OSError as e:
         return f"mujoco_loop.c is missing from the installed rprs.control ({e.strerror or e})"
-    built = codegen.shared_library(
-        [mujoco_controller(Ts, layout, compiled=False, robot=robot)],
-        library_name(get(robot).name, "mujoco_loop"),
-        [("mujoco_loop.c", source)],
-        flags,
-    )
+    rob = get(robot)
+    if law is None:
+        fns, stem, flags = (
+            list(external_parts(layout, False, rob.name)),
+            "mujoco_external_loop",
+            [*flags, "-DRPRS_EXTERNAL_LAW"],
+        )
+    else:
+        fns, stem = (
+            [mujoco_controller(Ts, layout, compiled=False, robot=rob.name, law=law)],
+            f"{law.library_stem}mujoco_loop",
+        )
+    built = codegen.shared_library(fns, library_name(rob.name, stem), [("mujoco_loop.c", source)], flags)
     if isinstance(built, str):
         return built
     try:
@@ -295,10 +364,33 @@ def mujoco_loop(Ts: float = TS, layout=PSI, robot: str = "rprs"):
             f"{built[1].name} was built for MuJoCo {lib.rprs_mujoco_loop_version()}, but "
             f"{mujoco.mj_version()} is loaded"
         )
-    fn = lib.rprs_mujoco_loop
+    fn = lib.rprs_mujoco_loop if law is not None else lib.rprs_mujoco_loop_external
     fn.restype = ctypes.c_int
-    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, *[ctypes.c_void_p] * 16]
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, *[ctypes.c_void_p] * (16 if law else 18)]
     return fn
+
+
+class _Bound:
+    """A compiled Function bound once to numpy buffers: a call copies its arguments in and triggers it.
+
+    ``ins`` and ``outs`` are the buffers (each output a flat array of its size); a call with no
+    arguments runs on what ``ins`` hold, and every call returns ``outs``.
+    """
+
+    def __init__(self, fn, ins=None):
+        self.ins = ins if ins is not None else [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self._buf, self._trigger = fn.buffer()
+        for i, v in enumerate(self.ins):
+            self._buf.set_arg(i, v.data)
+        for i, v in enumerate(self.outs):
+            self._buf.set_res(i, v.data)
+
+    def __call__(self, *args):
+        for buf, a in zip(self.ins, args):
+            buf[:] = a
+        self._trigger()
+        return self.outs
 
 
 class MujocoPlant:
@@ -333,11 +425,21 @@ class MujocoPlant:
     name = "mujoco"
     joint_actuated = True
 
-    def __init__(self, geom, inertia, friction, law: LawInputs, rho_limit: float = RHO_LIMIT, loop: str = "auto"):
+    def __init__(
+        self,
+        geom,
+        inertia,
+        friction,
+        law: LawInputs,
+        rho_limit: float = RHO_LIMIT,
+        loop: str = "auto",
+        external=None,
+    ):
         if loop not in LOOPS:
             raise ValueError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
         robot = robot_of(geom)
         self.robot, self.geom, self.friction, self.rho_limit = robot, geom, friction, rho_limit
+        self.external = external
         self.model, self.data = load(geom, inertia, law.Ts)
         self.chunk = CHUNK
         m = self.model
@@ -350,9 +452,16 @@ class MujocoPlant:
         revolute = np.array([k == "revolute" for k in robot.kinds])
         self._b = np.where(revolute, friction.b_rot, friction.b_pris)
         self._fc = np.where(revolute, friction.fc_rot, friction.fc_pris)
-        consts = [np.ascontiguousarray(v, dtype=float) for v in (law.geo, law.p_hat, law.gains)]
+        if external is None and law.controller is None:
+            raise ValueError("MujocoPlant needs a control law: LawInputs.controller or an external law")
+        self._n_state = 0 if law.controller is None or external is not None else law.controller.n_state
+        held = (law.geo,) if external is not None else (law.geo, law.p_hat, law.gains)
+        consts = [np.ascontiguousarray(v, dtype=float) for v in held]
+        self._geo = consts[0]
         self.max_violation = 0.0
-        c = None if loop == "python" else mujoco_loop(law.Ts, tuple(geom.layout), robot.name)
+        layout = tuple(geom.layout)
+        compiled_law = None if external is not None else law.controller
+        c = None if loop == "python" else mujoco_loop(law.Ts, layout, robot.name, compiled_law)
         if isinstance(c, str):
             if loop == "c":
                 raise RuntimeError(f"the C co-simulation loop is not available: {c}")
@@ -363,73 +472,95 @@ class MujocoPlant:
         self.loop = "python" if c is None else "c"
         if c is not None:
             self._c, self._consts = c, consts
-            self._idx = np.array([self._body, self._free, *self._act], dtype=np.intc)
+            self._idx = np.array([self._body, self._free, self._n_state, *self._act], dtype=np.intc)
             self._fric = np.r_[self._b, self._fc, friction.v_s, rho_limit].astype(float)
-            self._state = np.zeros(15)  # E, Z, s0, s0 set, max |efc_pos|: see mujoco_loop.c
+            # s0, s0 set, max |efc_pos|, then the law's state: see mujoco_loop.c
+            self._state = np.zeros(3 + self._n_state)
             return
-        ctl = mujoco_controller(law.Ts, tuple(geom.layout), robot=robot.name)
+        self._meas = np.zeros(13)
+        self._s0, self._rho_limit = np.zeros(1), np.array([float(rho_limit)])
+        if external is not None:
+            self._parts = [_Bound(fn) for fn in external_parts(layout, robot=robot.name)]
+            return
+        ctl = mujoco_controller(law.Ts, layout, robot=robot.name, law=law.controller)
         # Bound once: each step copies into these buffers in place and triggers the compiled call.
-        self._ins = [np.zeros(13), np.zeros(12), np.zeros(18), np.zeros(6), np.zeros(6), *consts, np.zeros(6)]
-        self._ins += [np.zeros(1), np.array([float(rho_limit)])]  # s0 (0 until known), rho_limit
-        self._outs = [np.zeros(6) for _ in range(8)] + [np.zeros(1), np.zeros(1)]
-        self._buf, self._trigger = ctl.buffer()
-        for i, v in enumerate(self._ins):
-            self._buf.set_arg(i, v.data)
-        for i, v in enumerate(self._outs):
-            self._buf.set_res(i, v.data)
+        ins = [self._meas, np.zeros(12), np.zeros(18), np.zeros(self._n_state), *consts, np.zeros(6)]
+        self._ctl = _Bound(ctl, [*ins, self._s0, self._rho_limit])
         self._s0_set = False
 
     @classmethod
     def from_options(cls, geom, inertia, friction, law: LawInputs, options: PlantOptions) -> MujocoPlant:
-        """The plant for a run of the harness (``plants.PLANT_TYPES``): rho_limit and mujoco_loop apply here."""
-        if options.external is not None:
-            raise ValueError("an external control law (law=) runs on the task-space plant only (plant='casadi')")
-        return cls(geom, inertia, friction, law, options.rho_limit, options.mujoco_loop)
+        """The plant for a run of the harness (``plants.PLANT_TYPES``): rho_limit, mujoco_loop, external apply here."""
+        return cls(geom, inertia, friction, law, options.rho_limit, options.mujoco_loop, options.external)
 
     def start(self, mu0) -> None:
-        """At rest at mu0, the law's integrals at zero (the constraint-violation maximum runs on)."""
+        """At rest at mu0, the law's state at zero (the constraint-violation maximum runs on)."""
         self.robot.set_pose(self.model, self.data, self.geom, mu0)  # at rest at mu0
+        if self.external is not None:
+            self.external.reset()
         if self.loop == "c":
-            self._state[:14] = 0.0
-        else:
-            for v in (self._ins[3], self._ins[4], self._ins[9]):  # E, Z, s0
-                v[:] = 0.0
-            self._s0_set = False
+            self._state[:2] = 0.0
+            self._state[3:] = 0.0
+            return
+        self._s0[:] = 0.0
+        self._s0_set = False
+        if self.external is None:
+            self._ctl.ins[3][:] = 0.0  # the law's state
+
+    def _measure(self) -> np.ndarray:
+        """The platform's state as the controller reads it (P, quaternion, world linear and body angular rates)."""
+        data, body, free, meas = self.data, self._body, self._free, self._meas
+        meas[:3], meas[3:7] = data.xpos[body], data.xquat[body]
+        meas[7:10], meas[10:13] = data.qvel[free : free + 3], data.qvel[free + 3 : free + 6]
+        return meas
 
     def advance(self, ref: np.ndarray, noise: np.ndarray, dist: np.ndarray) -> Chunk:
         """Run m <= chunk control periods; inputs (m, 18), (m, 12), (m, 6); stops early by the rule above."""
         if self.loop == "c":
             return self._advance_c(ref, noise, dist)
-        import mujoco
-
-        model, data = self.model, self.data
-        meas, nz, rf, Ein, Zin = self._ins[:5]
-        ds, s0 = self._ins[8], self._ins[9]
-        u, rho, tau_c, E_next, Z_next, eta, mu, dmu, s_k, flag = self._outs
         m = len(ref)
         MU, DMU, TAU, ETA, RHO = (np.empty((m, 6)) for _ in range(5))
         S = np.empty(m)
-        body, free, act = self._body, self._free, self._act
         stopped = None
         for k in range(m):
-            meas[:3], meas[3:7] = data.xpos[body], data.xquat[body]
-            meas[7:10], meas[10:13] = data.qvel[free : free + 3], data.qvel[free + 3 : free + 6]
-            nz[:], rf[:], ds[:] = noise[k], ref[k], dist[k]
-            self._trigger()
-            MU[k], DMU[k], TAU[k], ETA[k], RHO[k], S[k] = mu, dmu, tau_c, eta, rho, s_k[0]
-            Ein[:], Zin[:] = E_next, Z_next
-            if data.nefc:
-                self.max_violation = max(self.max_violation, float(np.abs(data.efc_pos[: data.nefc]).max()))
+            self._measure()
+            u, S[k], flag = self._control(k, ref, noise, dist, MU, DMU, TAU, ETA, RHO)
+            if self.data.nefc:
+                self.max_violation = max(self.max_violation, float(np.abs(self.data.efc_pos[: self.data.nefc]).max()))
             if not self._s0_set:
-                s0[0], self._s0_set = S[k], True
-            if flag[0]:
+                self._s0[0], self._s0_set = S[k], True
+            if flag:
                 stopped = k + 1  # this sample shows why; the harness's guard names it
                 break
-            qd = data.qvel[act]
-            data.ctrl[:] = u
-            data.qfrc_applied[act] = -(self._b * qd + self._fc * np.tanh(qd / self.friction.v_s))
-            mujoco.mj_step(model, data)
+            self._step(u)
         return self._chunk((MU, DMU, TAU, ETA, RHO, S), m if stopped is None else stopped, stopped)
+
+    def _control(self, k, ref, noise, dist, MU, DMU, TAU, ETA, RHO):
+        """The controller's step k from the measurement in ``_meas``: its records, and (u, s, stop flag)."""
+        if self.external is None:
+            ctl = self._ctl
+            ins, outs = ctl.ins, ctl.outs
+            ins[1][:], ins[2][:], ins[7][:] = noise[k], ref[k], dist[k]
+            ctl()
+            u, rho, tau_c, nxt, eta, mu, dmu, s, flag = outs
+            MU[k], DMU[k], TAU[k], ETA[k], RHO[k] = mu, dmu, tau_c, eta, rho
+            ins[3][:] = nxt
+            return u, s[0], flag[0]
+        measure, act = self._parts
+        mu_m, dmu_m, MU[k], DMU[k] = measure(self._meas, noise[k])
+        TAU[k], ETA[k] = self.external.step(mu_m, dmu_m, ref[k])
+        u, RHO[k], s, flag = act(mu_m, MU[k], TAU[k], dist[k], self._geo, self._s0, self._rho_limit)
+        return u, s[0], flag[0]
+
+    def _step(self, u) -> None:
+        """Hold the actuators' efforts u and the joints' friction over the next step, and take it."""
+        import mujoco
+
+        data, act = self.data, self._act
+        qd = data.qvel[act]
+        data.ctrl[:] = u
+        data.qfrc_applied[act] = -(self._b * qd + self._fc * np.tanh(qd / self.friction.v_s))
+        mujoco.mj_step(self.model, data)
 
     def _advance_c(self, ref, noise, dist) -> Chunk:
         """The same chunk as the Python loop, in one call into mujoco_loop.c."""
@@ -442,13 +573,24 @@ class MujocoPlant:
         MU, DMU, TAU, ETA, RHO = (np.empty((m, 6)) for _ in range(5))
         S = np.empty(m)
         stop = ctypes.c_int(0)
-        arrays = [*ins, *self._consts, self._idx, self._fric, self._state, MU, DMU, TAU, ETA, RHO, S]
-        n = self._c(
-            self.model._address, self.data._address, m, *(a.ctypes.data for a in arrays), ctypes.addressof(stop)
-        )
+        rows = [MU, DMU, TAU, ETA, RHO, S]
+        model, data = self.model._address, self.data._address
+        if self.external is None:
+            arrays = [*ins, *self._consts, self._idx, self._fric, self._state, *rows]
+            n = self._c(model, data, m, *(a.ctypes.data for a in arrays), ctypes.addressof(stop))
+        else:
+            codes = np.zeros(m, dtype=np.intc)
+            step, last_eta, law_state, lock = self.external.c_calls()
+            with lock:
+                arrays = [*ins, self._consts[0]]
+                pre = [a.ctypes.data for a in arrays] + [step, last_eta, law_state.ctypes.data]
+                post = [a.ctypes.data for a in (self._idx, self._fric, self._state, *rows, codes)]
+                n = self._c(model, data, m, *pre, *post, ctypes.addressof(stop))
+            if n >= 0:
+                self.external.count(codes[:n], RHO[n - 1] if n else None)
         if n < 0:
             raise MemoryError("the C co-simulation loop could not allocate the controller's work memory")
-        self.max_violation = float(self._state[14])
+        self.max_violation = float(self._state[2])
         return self._chunk((MU, DMU, TAU, ETA, RHO, S), n, n if stop.value else None)
 
     def _chunk(self, rows, n: int, stopped: int | None) -> Chunk:

@@ -33,7 +33,7 @@ from rprs.dynamics.params import PSI
 from rprs.dynamics.robot import get, robot_of
 from rprs.util.runtime import memo
 
-from .laws import N_GAINS, TS, control_law
+from .laws import PC, TS, ControlLaw
 from .stop import RHO_LIMIT
 
 CHUNK = 1000  # control steps per compiled call
@@ -57,14 +57,17 @@ class LawInputs:
     ----------
     geo : (robot.n_geo,) the design's geometry vector ``geom.vector()``, m
     p_hat : (robot.n_p,) the controller's inertias, ordered as the robot's inertia FIELDS (kg, kg m^2, m)
-    gains : (30,) K_P, K_D, K, Lam, Gamma, each a 6-vector (``laws.Gains.vector``)
+    gains : (law.n_params,) the law's parameter vector (``ControlLaw.vector``)
     Ts : the control period, s
+    controller : the control law compiled into the loop (``laws.ControlLaw``; default the paper's PC),
+        None when an external law runs in its place
     """
 
     geo: np.ndarray
     p_hat: np.ndarray
     gains: np.ndarray
     Ts: float = TS
+    controller: ControlLaw | None = PC
 
 
 @dataclass
@@ -155,13 +158,13 @@ def plant_type(name: str) -> PlantType:
 
 
 class ClosedLoop:
-    """The compiled closed-loop step of one robot, over chunks of ``chunk`` steps.
+    """The compiled closed-loop step of one robot and one control law, over chunks of ``chunk`` steps.
 
-    Inputs of ``run``: x (12, plant state), E (6), Z (6), then per step ref (18 = mu_r,
-    dmu_r, ddmu_r), noise (12), dist (6), and constants geo (robot.n_geo), p (true inertia,
-    robot.n_p), p_hat (controller's), fr (5), gains (30). Outputs after every step: x, E, Z; at
-    every step: tau_c, eta_hat, rho (the law's joint command J(mu_m)^-T tau_c at the measured
-    pose mu_m), s of the true pose the step started from.
+    Inputs of ``run``: x (12, plant state), state (law.n_state, the law's own), then per step ref
+    (18 = mu_r, dmu_r, ddmu_r), noise (12), dist (6), and constants geo (robot.n_geo), p (true
+    inertia, robot.n_p), p_hat (controller's), fr (5), gains (the law's parameters, law.n_params).
+    Outputs after every step: x, state; at every step: tau_c, eta_hat, rho (the law's joint command
+    J(mu_m)^-T tau_c at the measured pose mu_m), s of the true pose the step started from.
     """
 
     def __init__(
@@ -172,21 +175,22 @@ class ClosedLoop:
         layout=PSI,
         compiled: bool = True,
         robot: str = "rprs",
+        law: ControlLaw = PC,
     ):
         import casadi as ca
 
         from rprs.dynamics import codegen
 
         rob = get(robot)
-        self.Ts, self.chunk, self.robot = Ts, chunk, rob.name
+        self.Ts, self.chunk, self.robot, self.law = Ts, chunk, rob.name, law
         f = library(formulation, layout, compiled=False, robot=rob.name).symbolic
         fd = f["forward_dynamics"]
-        x, E, Z = ca.MX.sym("x", 12), ca.MX.sym("E", 6), ca.MX.sym("Z", 6)
+        x, st = ca.MX.sym("x", 12), ca.MX.sym("state", law.n_state)
         ref, noise, dist = ca.MX.sym("ref", 18), ca.MX.sym("noise", 12), ca.MX.sym("dist", 6)
         geo, p, ph = ca.MX.sym("geo", rob.n_geo), ca.MX.sym("p", rob.n_p), ca.MX.sym("p_hat", rob.n_p)
-        fr, k = ca.MX.sym("fr", N_FR), ca.MX.sym("gains", N_GAINS)
+        fr, k = ca.MX.sym("fr", N_FR), ca.MX.sym("gains", law.n_params)
         mu_m, dmu_m = x[:6] + noise[:6], x[6:] + noise[6:]
-        tau_c, E_next, Z_next, eta = control_law(f, mu_m, dmu_m, ref, E, Z, geo, ph, k, Ts)
+        tau_c, st_next, eta = law.expressions(f, mu_m, dmu_m, ref, st, geo, ph, k, Ts)
         tau = tau_c + dist
 
         def rate(s):
@@ -197,22 +201,22 @@ class ClosedLoop:
         s = f["singularity"](x[:6], geo)
         consts = [geo, p, ph, fr, k]
         step = ca.Function(
-            "closed_loop_step", [x, E, Z, ref, noise, dist, *consts], [x_next, E_next, Z_next, tau_c, eta, rho, s]
+            "closed_loop_step", [x, st, ref, noise, dist, *consts], [x_next, st_next, tau_c, eta, rho, s]
         )
-        steps = step.mapaccum("closed_loop_steps", chunk, [0, 1, 2], [0, 1, 2])
+        steps = step.mapaccum("closed_loop_steps", chunk, [0, 1], [0, 1])
         # The constants enter once a chunk, not once a step.
         REF, NOISE, DIST = ca.MX.sym("REF", 18, chunk), ca.MX.sym("NOISE", 12, chunk), ca.MX.sym("DIST", 6, chunk)
         # One MX per output (casadi's stub types a call as returning one MX).
-        outs = cast("tuple[ca.MX, ...]", steps(x, E, Z, REF, NOISE, DIST, *(ca.repmat(c, 1, chunk) for c in consts)))
+        outs = cast("tuple[ca.MX, ...]", steps(x, st, REF, NOISE, DIST, *(ca.repmat(c, 1, chunk) for c in consts)))
         run = ca.Function(
             "closed_loop",
-            [x, E, Z, REF, NOISE, DIST, *consts],
+            [x, st, REF, NOISE, DIST, *consts],
             outs,
-            ["x", "E", "Z", "ref", "noise", "dist", "geo", "p", "p_hat", "fr", "gains"],
-            ["x_next", "E_next", "Z_next", "tau_c", "eta_hat", "rho", "s"],
+            ["x", "state", "ref", "noise", "dist", "geo", "p", "p_hat", "fr", "gains"],
+            ["x_next", "state_next", "tau_c", "eta_hat", "rho", "s"],
         )
         self.step = step
-        name = library_name(rob.name, f"closed_loop_{chunk}")
+        name = library_name(rob.name, f"{law.library_stem}closed_loop_{chunk}")
         self.run = codegen.compile_library([run], name)[0] if compiled else run
 
 
@@ -248,6 +252,43 @@ def plant_step(Ts: float = TS, formulation: str | None = None, layout=PSI, compi
 
 
 @memo
+def plant_loop(Ts: float = TS, layout=PSI, robot: str = "rprs"):
+    """The task-space plant's loop in C around an exported law (``plant_loop.c``, with ``plant_step``), built once.
+
+    Returns the ctypes function ``rprs_plant_loop_external`` (see the C file for its arguments), or a
+    one-line reason why it is not available (no compiler, RPRS_NO_COMPILE, a failed build or load).
+    """
+    import ctypes
+    import sys
+    from importlib import resources
+
+    from rprs.dynamics import codegen
+
+    try:
+        source = resources.files("rprs.control").joinpath("plant_loop.c").read_bytes()
+    except OSError as e:
+        return f"plant_loop.c is missing from the installed rprs.control ({e.strerror or e})"
+    rob = get(robot)
+    # The loop calls its own plant_step, not the one of the rprs_plant_step library (same name).
+    flags = ["-Wl,-Bsymbolic"] if sys.platform.startswith("linux") else []
+    built = codegen.shared_library(
+        [plant_step(Ts, None, layout, False, rob.name)],
+        library_name(rob.name, "plant_loop"),
+        [("plant_loop.c", source)],
+        flags,
+    )
+    if isinstance(built, str):
+        return built
+    try:
+        fn = ctypes.CDLL(str(built[1])).rprs_plant_loop_external
+    except (OSError, AttributeError) as e:
+        return f"{built[1].name} does not load through ctypes ({e})"
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ctypes.c_int, *[ctypes.c_void_p] * 16]
+    return fn
+
+
+@memo
 def closed_loop(
     Ts: float = TS,
     chunk: int = CHUNK,
@@ -255,13 +296,14 @@ def closed_loop(
     layout=PSI,
     compiled: bool = True,
     robot: str = "rprs",
+    law: ControlLaw = PC,
 ) -> ClosedLoop:
-    """The ClosedLoop of a robot, built (and compiled) once per process; every design of that robot shares it.
+    """The ClosedLoop of a robot and a law, built (and compiled) once per process; every design of that robot shares it.
 
     ``formulation`` None is the robot's default (the 3-RPRS's leg-space); ``layout`` is the design's
     (``geom.layout``: the 3-RPRS's joint angles psi, the 6-UPS's (beta_b, beta_p)).
     """
-    return ClosedLoop(Ts, chunk, formulation, layout, compiled, get(robot).name)
+    return ClosedLoop(Ts, chunk, formulation, layout, compiled, get(robot).name, law)
 
 
 class CasadiPlant:
@@ -285,28 +327,33 @@ class CasadiPlant:
         self.external = external
         if external is not None:
             self.chunk = CHUNK
+            self._n_state = 0
             self._step = plant_step(law.Ts, None, geom.layout, compiled, robot)
-            self._geo, self._p, self._fr = law.geo, inertia.vector(), friction.vector()
+            self._geo, self._p, self._fr = (
+                np.ascontiguousarray(v, dtype=float) for v in (law.geo, inertia.vector(), friction.vector())
+            )
+            # An exported law runs inside the loop in C; any other external law is stepped from Python.
+            loop = plant_loop(law.Ts, tuple(geom.layout), robot) if compiled and hasattr(external, "c_calls") else None
+            if isinstance(loop, str):
+                from rprs.dynamics import codegen
+
+                codegen.notice(("plant loop", loop), f"{loop}; the exported law is stepped from Python (slower)")
+            self._c_loop = loop if callable(loop) else None
+            self.external_loop = "python" if self._c_loop is None else "c"  # how the external law runs
             return
-        self.loop = closed_loop(law.Ts, CHUNK, None, geom.layout, compiled, robot)
+        control = law.controller if law.controller is not None else PC
+        self._n_state = control.n_state
+        self.loop = closed_loop(law.Ts, CHUNK, None, geom.layout, compiled, robot, control)
         self.chunk = self.loop.chunk
         consts = (law.geo, inertia.vector(), law.p_hat, friction.vector(), law.gains)
         self._consts = [np.ascontiguousarray(v, dtype=float) for v in consts]
         # CasADi is column-major, so a C-ordered (steps, k) array is the k x steps input it
         # wants: the compiled chunk reads and writes these numpy buffers with no conversion.
-        c = self.chunk
-        self._outs = [
-            np.empty((c, 12)),
-            np.empty((c, 6)),
-            np.empty((c, 6)),
-            np.empty((c, 6)),
-            np.empty((c, 6)),
-            np.empty((c, 6)),
-            np.empty((c, 1)),
-        ]
+        c, n = self.chunk, control.n_state
+        self._outs = [np.empty((c, k)) for k in (12, n, 6, 6, 6, 1)]
         self._buf, self._trigger = self.loop.run.buffer()
         for i, v in enumerate(self._consts):
-            self._buf.set_arg(6 + i, v.data)
+            self._buf.set_arg(5 + i, v.data)
         for i, v in enumerate(self._outs):
             self._buf.set_res(i, v.data)
         self._x: np.ndarray | None = None
@@ -319,7 +366,7 @@ class CasadiPlant:
     def start(self, mu0) -> None:
         """At rest at mu0, the law's integrals at zero."""
         self._x = np.r_[np.asarray(mu0, dtype=float), np.zeros(6)]
-        self._E, self._Z = np.zeros(6), np.zeros(6)
+        self._state = np.zeros(self._n_state)
         if self.external is not None:
             self.external.reset()
 
@@ -329,21 +376,23 @@ class CasadiPlant:
             return self._advance_external(ref, noise, dist)
         m, c = len(ref), self.chunk
         pad = ((0, c - m), (0, 0))
-        ins = [np.ascontiguousarray(v) for v in (self._x, self._E, self._Z)]
+        ins = [np.ascontiguousarray(v) for v in (self._x, self._state)]
         ins += [np.ascontiguousarray(np.pad(a, pad, mode="edge")) for a in (ref, noise, dist)]
         for i, v in enumerate(ins):
             self._buf.set_arg(i, v.data)
         self._trigger()
-        xs, Es, Zs, taus, etas, rhos, ss = self._outs
+        xs, states, taus, etas, rhos, ss = self._outs
         X = np.empty((m, 12))
         X[0] = self._x
         X[1:] = xs[: m - 1]
         out = Chunk(X[:, :6], X[:, 6:], taus[:m].copy(), etas[:m].copy(), rhos[:m].copy(), ss[:m, 0].copy())
-        self._x, self._E, self._Z = xs[m - 1].copy(), Es[m - 1].copy(), Zs[m - 1].copy()
+        self._x, self._state = xs[m - 1].copy(), states[m - 1].copy()
         return out
 
     def _advance_external(self, ref, noise, dist) -> Chunk:
         """A step at a time: the external law (e.g. exported C) measures and acts, the compiled plant steps."""
+        if self._c_loop is not None:
+            return self._advance_external_c(ref, noise, dist)
         m = len(ref)
         X, TAU, ETA, RHO, S = np.empty((m, 12)), np.empty((m, 6)), np.empty((m, 6)), np.empty((m, 6)), np.empty(m)
         law, step = self.external, self._step
@@ -356,6 +405,28 @@ class CasadiPlant:
             x_next, rho, s = step(x, mu_m, tau, dist[k], self._geo, self._p, self._fr)
             TAU[k], ETA[k], RHO[k], S[k] = tau, eta, np.asarray(rho).ravel(), float(s)
             x = np.asarray(x_next).ravel()
+        self._x = x
+        return Chunk(X[:, :6], X[:, 6:], TAU, ETA, RHO, S)
+
+    def _advance_external_c(self, ref, noise, dist) -> Chunk:
+        """The same chunk as the Python loop around an exported law, in one call into plant_loop.c."""
+        m = len(ref)
+        ins = [np.ascontiguousarray(a, dtype=float) for a in (ref, noise, dist)]
+        if [a.shape for a in ins] != [(m, 18), (m, 12), (m, 6)]:  # the C reads these many rows and columns
+            raise ValueError(f"advance takes ref (m, 18), noise (m, 12), dist (m, 6); got {[a.shape for a in ins]}")
+        X, TAU, ETA, RHO, S = np.empty((m, 12)), np.empty((m, 6)), np.empty((m, 6)), np.empty((m, 6)), np.empty(m)
+        codes = np.zeros(m, dtype=np.intc)
+        x = np.array(self._x, dtype=float)
+        step, last_eta, state, lock = self.external.c_calls()
+        with lock:
+            arrays = [*ins, self._geo, self._p, self._fr]
+            pre = [a.ctypes.data for a in arrays] + [step, last_eta, state.ctypes.data]
+            post = [a.ctypes.data for a in (x, X, TAU, ETA, RHO, S, codes)]
+            assert self._c_loop is not None  # _advance_external checked it
+            n = self._c_loop(m, *pre, *post)
+        if n < 0:
+            raise MemoryError("the C loop could not allocate the plant step's work memory")
+        self.external.count(codes, RHO[-1] if m else None)
         self._x = x
         return Chunk(X[:, :6], X[:, 6:], TAU, ETA, RHO, S)
 

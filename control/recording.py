@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .laws import TS, Gains
+from .laws import TS
 
 REFERENCE_STEPS = 2000  # steps of the recorded run an export carries, by default
 
@@ -25,19 +25,21 @@ def reference_path(path="polygon", shift_z: float = 0.0):
 
 
 def recorded_run(
-    controller: str,
+    controller,
     geom,
     *,
     estimate_scale: float = 0.9,
     inertia=None,
-    gains: Gains = Gains(),
+    gains=None,
     Ts: float = TS,
     path="polygon",
     steps: int = REFERENCE_STEPS,
     seed: int = 0,
     shift_z: float = 0.0,
 ) -> dict:
-    """A closed-loop run of the built-in law, as the law saw it: what it measured, its reference, its output.
+    """A closed-loop run of a law compiled into the loop, as the law saw it: its measurements, reference and output.
+
+    ``controller`` is a ``ControlLaw`` or the name of one of the paper's; ``gains`` its parameters.
 
     SPEC's disturbances are on (seed ``seed``), so the measurements carry noise. ``path`` is a
     path's name or a ReferencePath, raised by ``shift_z`` m (``reference_path``); ``inertia`` the

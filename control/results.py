@@ -3,7 +3,8 @@
 The metrics (eqs. 39-40, crossings, peak efforts, design margins) accumulate chunk by
 chunk in ``RunStats``, so a run streamed to disk has the same summary as one held in
 memory, and both come from one place. The joints are the robot's (``robot.joints``): their
-names head the effort columns, their kinds give the efforts' units.
+names head the effort columns, their kinds give the efforts' units. A run held in memory
+tabulates itself (``to_pandas``, with every column's unit) and draws itself (``plot``).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 
 from rprs.dynamics.pose import PLATFORM_LIMIT
 from rprs.dynamics.robot import Joint, Robot, get, robot_of
+from rprs.util.figures import HIDDEN, legend, once, panel_axes, with_unit
 
 POSE_NAMES = ("x", "y", "z", "alpha", "beta", "gamma")
 # The one definition of the joint efforts every plant reports (Table 4's peaks, the CSV's rho columns).
@@ -41,6 +43,9 @@ def joint_columns(robot: Robot | str | None = None) -> tuple[str, ...]:
 
 
 JOINT_NAMES = joint_columns("rprs")  # the 3-RPRS's, as they were
+# What SimulationResult.plot draws (``SimulationResult.panels``), and the pose errors' panels of a run's plot.
+PANELS = ("path", "errors", "efforts")
+ERROR_PANELS = ("position_error", "orientation_error")
 
 
 @dataclass
@@ -272,11 +277,78 @@ class SimulationResult:
             "incomplete_csv": self.csv,
         }
 
+    @property
+    def units(self) -> dict[str, str]:
+        """The unit of each column of ``to_pandas`` and of the CSV (``table_units``)."""
+        return table_units(self.robot)
+
     def to_pandas(self):
+        """The time series as a DataFrame, a column each (``table_columns``), SI; ``df.attrs["units"]`` maps
+        every column to its unit (``units``). Raises ValueError for a run streamed to a file."""
         import pandas as pd
 
         self._series()
-        return pd.DataFrame(table_columns(self.t, self.mu_r, self.mu, self.tau, self.eta, self.rho, self.s, self.robot))
+        df = pd.DataFrame(table_columns(self.t, self.mu_r, self.mu, self.tau, self.eta, self.rho, self.s, self.robot))
+        df.attrs["units"] = self.units
+        return df
+
+    def panels(self, what=PANELS) -> list[str]:
+        """The keys of the axes ``plot`` draws for ``what``: "path", "position_error", "orientation_error",
+        and "efforts:<unit>" per kind of joint the robot has ("efforts:N m", "efforts:N")."""
+        efforts = [f"efforts:{u}" for u in dict.fromkeys(self.effort_units)]
+        return expand(what, {"path": ["path"], "errors": list(ERROR_PANELS), "efforts": efforts})
+
+    def plot(self, what=PANELS, fig=None, *, ax=None, label: str | None = None, marks: bool = True, **kwargs):
+        """Draw the run: its path, its pose errors and its joint efforts, each axis labelled with its unit.
+
+        Parameters
+        ----------
+        what : panels, any of "path" (the reference, dashed, and the actual path in the x-y plane, mm),
+            "errors" (|p_r - p| in mm and |o_r - o| in deg against t in s; "position_error" or
+            "orientation_error" for one of them) and "efforts" (rho against t, a line per joint, one
+            axes per effort unit: N m for the revolute joints, N for the prismatic ones)
+        fig : a figure to draw in: one this method drew with the same panels (the run is drawn over
+            what is there, to compare runs) or an empty one; default a new pyplot figure
+        ax : instead of fig, the axes to draw on, one per panel in the order of ``panels(what)``
+        label : the run's name in the legends (default "actual" on the path)
+        marks : mark the forward-singularity crossings (dotted) and a guard stop (dashed, red) on the time axes
+        kwargs : properties of the run's lines (color, lw, ls, ...)
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+
+        Raises ValueError for a run streamed to a file (its series are there, not in memory).
+        """
+        mu_r, mu = self._series()
+        keys = self.panels(what)
+        times = sum(k != "path" for k in keys)
+        size = (11.0 if "path" in keys and times else 6.5, max(4.5 if "path" in keys else 3.0, 2.3 * times))
+        fig, axes, new = panel_axes(keys, fig, ax, path_beside_time, size)
+        assert self.t is not None and self.rho is not None  # held with mu
+        stop = None if self.stop is None else self.stop.time
+        for key, a in zip(keys, axes):
+            if key == "path":
+                draw_path(a, mu_r, mu, label, stopped=self.stop is not None, **kwargs)
+            elif key in ERROR_PANELS:
+                error = self.position_error if key == "position_error" else self.orientation_error
+                draw_error(a, key, self.t, error, label, **kwargs)
+            else:
+                unit = key.split(":", 1)[1]
+                for j, joint in enumerate(self.robot.joints):
+                    if joint.effort_unit == unit:
+                        name = f"rho_{column_name(joint)}" + (f", {label}" if label else "")
+                        a.plot(self.t, self.rho[:, j], label=name, **({"lw": 0.8} | kwargs))
+                a.set_xlabel(with_unit("t", "s"))
+                a.set_ylabel(with_unit("joint effort rho", unit))
+                a.grid(alpha=0.3)
+            if key != "path" and marks:  # named in the first time axes' legend
+                mark_events(a, self.singular_crossings, stop, named=key == next(k for k in keys if k != "path"))
+            if key not in ("path", "orientation_error"):
+                legend(a)
+        if new:
+            fig.suptitle(f"{self.controller} on {self.path} ({self.plant} plant, {self.robot.title})")
+        return fig
 
     def to_csv(self, path) -> Path:
         """Write the time series atomically (temporary file, then rename); returns where they went.
@@ -291,6 +363,88 @@ class SimulationResult:
         cols = table_columns(self.t, self.mu_r, self.mu, self.tau, self.eta, self.rho, self.s, self.robot)
         target = Path(path) if self.completed else incomplete_name(path)
         return write_table(target, list(cols), np.column_stack(list(cols.values())))
+
+
+def table_units(robot: Robot | str | None = None) -> dict[str, str]:
+    """The unit of each column of ``table_columns`` (same order): t s; x, y, z m and the angles rad (and their
+    references); tau N and N m, eta m/s^2 and rad/s^2; rho_<joint> N m or N by the joint's kind; s "1"."""
+    units = {"t": "s"}
+    for j, n in enumerate(POSE_NAMES):
+        units[f"{n}_ref"] = units[n] = "m" if j < 3 else "rad"
+    for j, n in enumerate(POSE_NAMES):
+        units[f"tau_{n}"] = "N" if j < 3 else "N m"
+        units[f"eta_{n}"] = "m/s^2" if j < 3 else "rad/s^2"
+    for joint in get(robot if robot is not None else "rprs").joints:
+        units[f"rho_{column_name(joint)}"] = joint.effort_unit
+    units["s"] = "1"
+    return units
+
+
+# ----------------------------------------------------------------------------- figures
+
+
+def expand(what, groups: dict[str, list[str]]) -> list[str]:
+    """The panel keys of ``what`` (a name or names): a group's name stands for its keys, a key for itself."""
+    names = [what] if isinstance(what, str) else list(what)
+    keys = {k for ks in groups.values() for k in ks}
+    out: list[str] = []
+    for n in names:
+        if n in groups:
+            out += groups[n]
+        elif n in keys:
+            out.append(n)
+        else:
+            raise ValueError(f"unknown panel {n!r}: choose from {', '.join([*groups, *sorted(keys - set(groups))])}")
+    return list(dict.fromkeys(out))
+
+
+def path_beside_time(fig, keys) -> dict:
+    """The x-y path on the left, the time panels stacked on the right sharing t (or either alone)."""
+    timed = [k for k in keys if k != "path"]
+    path = "path" in keys
+    grid = fig.add_gridspec(
+        max(len(timed), 1), 2 if path and timed else 1, width_ratios=[1, 1.4] if path and timed else None
+    )
+    out = {"path": fig.add_subplot(grid[:, 0])} if path else {}
+    first = None
+    for i, k in enumerate(timed):
+        out[k] = fig.add_subplot(grid[i, -1], sharex=first)
+        first = first or out[k]
+    return out
+
+
+def draw_path(ax, mu_r, mu, label=None, stopped: bool = False, **kwargs) -> None:
+    """The reference (dashed) and the actual path in the x-y plane, mm; a cross where a guard stopped the run."""
+    ax.plot(1e3 * mu_r[:, 0], 1e3 * mu_r[:, 1], color="k", ls="--", lw=1, label=once(ax, "reference"))
+    (line,) = ax.plot(1e3 * mu[:, 0], 1e3 * mu[:, 1], label=label or once(ax, "actual"), **({"lw": 1} | kwargs))
+    if stopped:
+        ax.plot(1e3 * mu[-1, 0], 1e3 * mu[-1, 1], "x", ms=9, mew=2, color=line.get_color(), label=once(ax, "stop"))
+    ax.set_xlabel(with_unit("x", "mm"))
+    ax.set_ylabel(with_unit("y", "mm"))
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    legend(ax)
+
+
+def draw_error(ax, key: str, t, error, label=None, **kwargs) -> None:
+    """A pose error's norm against time: "position_error" (m, drawn in mm) or "orientation_error" (rad, in deg)."""
+    if key == "position_error":
+        ax.plot(t, 1e3 * np.asarray(error), label=label or HIDDEN, **({"lw": 0.8} | kwargs))
+        ax.set_ylabel(with_unit("|p_r - p|", "mm"))
+    else:
+        ax.plot(t, np.degrees(error), label=label or HIDDEN, **({"lw": 0.8} | kwargs))
+        ax.set_ylabel(with_unit("|o_r - o|", "deg"))
+    ax.set_xlabel(with_unit("t", "s"))
+    ax.grid(alpha=0.3, which="both")
+
+
+def mark_events(ax, crossings, stop: float | None, named: bool = True) -> None:
+    """Vertical lines at the forward-singularity crossings (dotted, grey) and at a guard stop (dashed, red), s;
+    ``named``: in the legend."""
+    for t in crossings:
+        ax.axvline(t, color="0.5", ls=":", lw=0.8, label=once(ax, "singularity crossing") if named else HIDDEN)
+    if stop is not None:
+        ax.axvline(stop, color="tab:red", ls="--", lw=1, label=once(ax, "guard stop") if named else HIDDEN)
 
 
 def table_columns(t, mu_r, mu, tau, eta, rho, s, robot: Robot | str | None = None) -> dict:
@@ -317,6 +471,7 @@ __all__ = [
     "RunStats",
     "SimulationResult",
     "table_columns",
+    "table_units",
     "joint_columns",
     "column_name",
     "RHO_DOC",

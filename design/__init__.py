@@ -8,12 +8,14 @@ objectives (``objectives``), written once for every robot of ``rprs.dynamics.rob
 >>> from rprs.design import optimize, check_box, PathTask
 """
 
+from .search import DesignResult
 from .sizing import SizingProblem, SizingResult, max_orientation_scale, optimize
 from .task import BoxTask, PathTask, PoseTask, UnionTask
 from .workspace import Report, Worst, check_box, scan_box
 
 __all__ = [
     "BoxTask",
+    "DesignResult",
     "PathTask",
     "PoseTask",
     "Report",

@@ -23,13 +23,24 @@ from typing import Any
 import numpy as np
 
 from rprs.dynamics.robot import get
+from rprs.util.figures import legend, once
+from rprs.util.parallel import workers_of
 
 from .ga import NSGA2, PENALTY, Draws, MaxGenerations, check_seed, minimize, nondominated
 from .objectives import OBJECTIVES, PEAK_RTOL, UNITS, EffortTerms
 from .problem import Reordered, SizingProblem, evaluate_population, polish
-from .search import as_task, certified, check_bounds, crossing_poses, default_bounds, design_of, sizes_task_variables
+from .search import (
+    DesignResult,
+    FrontPoint,
+    as_task,
+    certified,
+    check_bounds,
+    crossing_poses,
+    default_bounds,
+    objective_column,
+    sizes_task_variables,
+)
 from .task import Task
-from .workspace import Report
 
 # The distribution indices of SBX and polynomial mutation: Deb's NSGA-II values (pymoo's defaults too).
 # Wider than the single-objective GA's (30, 60), which converges on one point; a front must spread.
@@ -48,31 +59,8 @@ def hypervolume(points: np.ndarray, reference: np.ndarray) -> float:
 
 
 @dataclass
-class FrontPoint:
-    """One design of the front (x: its row of the robot's variables, m), with its exact objectives
-    (SI; margin as the smallest s itself)."""
-
-    x: np.ndarray
-    objectives: dict
-    certified: bool
-    report: Report | None = None
-    robot: str = "rprs"
-
-    @property
-    def geometry(self):
-        return design_of(get(self.robot), self.x)
-
-    def as_dict(self) -> dict:
-        return {
-            **{v.name: float(x) for v, x in zip(get(self.robot).variables, self.x)},
-            "objectives": {k: float(v) for k, v in self.objectives.items()},
-            "certified": self.certified,
-        }
-
-
-@dataclass
-class ParetoResult:
-    """A certified Pareto front and how it was found."""
+class ParetoResult(DesignResult):
+    """A certified Pareto front and how it was found (several objectives; ``DesignResult``'s shape)."""
 
     objectives: tuple
     front: list
@@ -90,16 +78,16 @@ class ParetoResult:
     efforts: EffortTerms | None = None
     robot: str = "rprs"
 
-    def __post_init__(self):
-        rob = get(self.robot)
-        if self.limits is None:
-            self.limits = rob.limits()
-        if self.bounds is None:
-            self.bounds = default_bounds(rob)
+    default_panels = ("front",)
 
     @property
     def feasible(self) -> bool:
         return bool(self.front)
+
+    @property
+    def certified(self) -> bool:
+        """Whether there is a front and every point of it is certified."""
+        return bool(self.front) and all(p.certified for p in self.front)
 
     def as_dict(self) -> dict:
         return {
@@ -113,7 +101,7 @@ class ParetoResult:
             "seconds": self.seconds,
             "generations": self.generations,
             "feasible": self.feasible,
-            "certified": bool(self.front) and all(p.certified for p in self.front),
+            "certified": self.certified,
             "message": self.message,
             "method": "nsga2",
             "seed": self.seed,
@@ -124,52 +112,77 @@ class ParetoResult:
         """The bounds, payload and friction the front's efforts assumed; None when it took none."""
         return self.efforts.describe() if self.efforts is not None and self.efforts.needs_efforts else None
 
+    def rows(self) -> tuple[list[dict], dict[str, str]]:
+        """front.csv's rows: the point, its variables, its objectives, certified and its design file's name."""
+        variables = self.variable_columns()
+        units = {"point": ""} | variables | {objective_column(k): UNITS[k] or "1" for k in self.objectives}
+        units |= {"certified": "", "design_file": ""}
+        rows = [
+            {
+                "point": i,
+                **dict(zip(variables, (float(x) for x in p.x))),
+                **{objective_column(k): v for k, v in p.objectives.items()},
+                "certified": p.certified,
+                "design_file": f"design_{i:02d}.json",
+            }
+            for i, p in enumerate(self.front)
+        ]
+        return rows, units
+
+    def panels(self, what=None) -> list[str]:
+        names = [what] if isinstance(what, str) else list(what or self.default_panels)
+        if any(n != "front" for n in names):
+            raise ValueError(f"unknown panel {next(n for n in names if n != 'front')!r}: a front draws 'front'")
+        return [f"front:{a}:{b}" for i, a in enumerate(self.objectives) for b in self.objectives[i + 1 :]]
+
+    def draw(self, key: str, ax, label, marks, **kwargs) -> None:
+        _, a, b = key.split(":")
+        xs = [p.objectives[a] for p in self.front]
+        ys = [p.objectives[b] for p in self.front]
+        ax.plot(xs, ys, "o", label=label or once(ax, "certified front"), **({"color": "tab:blue"} | kwargs))
+        for k, (name, obj) in enumerate(marks):
+            if a in obj and b in obj and all(math.isfinite(obj[n]) for n in (a, b)):
+                ax.plot(obj[a], obj[b], "s", ms=8, color=f"C{k + 1}", label=name)
+        ax.set_xlabel(f"{a} ({UNITS[a] or 's'})")
+        ax.set_ylabel(f"{b} ({UNITS[b] or 's'})")
+        if b in ("torque", "force") and ys and max(ys) / max(min(ys), 1e-12) > 50:
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+        legend(ax)
+
+    def title(self) -> str:
+        return f"Pareto front ({', '.join(self.objectives)}), NSGA-II, {len(self.front)} certified designs"
+
     def save(self, folder) -> list:
         """front.csv, a design file a point (design_00.json, ...) and front.png: the folder written whole.
 
         The files are written into a folder beside ``folder`` that takes its place only when complete
         (``rprs.util.files.staged_dir``): an earlier front there is replaced whole, with none of its files
         left over, and stays as it was if the write fails. A folder that holds anything else is refused
-        (ValueError, see ``check_front_folder``).
+        (ValueError, see ``check_front_folder``). The figure is drawn off-screen, whatever the backend.
         """
-        import matplotlib.pyplot as plt
-        import pandas as pd
-
         from rprs.dynamics.designfile import DesignFile, provenance
         from rprs.util.files import staged_dir
 
         target = check_front_folder(folder)
         rob = get(self.robot)
-        rows = [
-            {
-                "point": i,
-                **{f"{v.name}_m": x for v, x in zip(rob.variables, p.x)},
-                **{f"{k}_{UNITS[k].replace(' ', '') or 's'}": v for k, v in p.objectives.items()},
-                "certified": p.certified,
-                "design_file": f"design_{i:02d}.json",
-            }
-            for i, p in enumerate(self.front)
-        ]
         certified_for = None if self.task is None else self.task.describe()
         if certified_for is not None and (e := self._efforts()):
             certified_for["efforts"] = e  # each point's peaks are its objectives
         names = ["front.csv"] + [f"design_{i:02d}.json" for i in range(len(self.front))] + ["front.png"]
-        fig = front_figure(self)
-        try:
-            with staged_dir(target) as folder:
-                (folder / "front.csv").write_text(pd.DataFrame(rows).to_csv(index=False))
-                for i, p in enumerate(self.front):
-                    DesignFile(
-                        p.geometry,
-                        self.limits,
-                        rob.inertia() if self.efforts is None else self.efforts.inertia,
-                        certified_for,
-                        None if p.report is None else p.report.as_dict(),
-                        provenance("nsga2", self.seed, self.evaluations) | {"objectives": p.objectives},
-                    ).save(folder / f"design_{i:02d}.json")
-                fig.savefig(folder / "front.png", dpi=120, bbox_inches="tight", format="png")
-        finally:
-            plt.close(fig)
+        fig = front_figure(self, offscreen=True)
+        with staged_dir(target) as folder:
+            (folder / "front.csv").write_text(self.to_pandas().to_csv(index=False))
+            for i, p in enumerate(self.front):
+                DesignFile(
+                    p.geometry,
+                    self.limits,
+                    rob.inertia() if self.efforts is None else self.efforts.inertia,
+                    certified_for,
+                    None if p.report is None else p.report.as_dict(),
+                    provenance("nsga2", self.seed, self.evaluations) | {"objectives": p.objectives},
+                ).save(folder / f"design_{i:02d}.json")
+            fig.savefig(folder / "front.png", dpi=120, bbox_inches="tight", format="png")
         return [target / n for n in names]
 
 
@@ -200,31 +213,15 @@ def _signed(v, names):
     return [-x if n == "margin" else x for x, n in zip(v, names)]
 
 
-def front_figure(res: ParetoResult, marks=()):
-    """The front in every pair of objectives; ``marks`` are (label, {objective: value}) to show beside it."""
-    import matplotlib
+def front_figure(res: ParetoResult, marks=(), offscreen: bool = False):
+    """The front in every pair of objectives (``res.plot``); ``marks`` are (label, {objective: value}) to show
+    beside it. ``offscreen``: on a Figure of no backend's (for a file; pyplot never sees it)."""
+    if not offscreen:
+        return res.plot(marks=marks)
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = res.objectives
-    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
-    fig, axes = plt.subplots(1, len(pairs), figsize=(4.6 * len(pairs), 4), squeeze=False, constrained_layout=True)
-    for ax, (a, b) in zip(axes[0], pairs):
-        xs = [p.objectives[a] for p in res.front]
-        ys = [p.objectives[b] for p in res.front]
-        ax.plot(xs, ys, "o", color="tab:blue", label="certified front")
-        for label, obj in marks:
-            if a in obj and b in obj and all(math.isfinite(obj[k]) for k in (a, b)):
-                ax.plot(obj[a], obj[b], "s", ms=8, label=label)
-        ax.set_xlabel(f"{a} ({UNITS[a] or 's'})")
-        ax.set_ylabel(f"{b} ({UNITS[b] or 's'})")
-        if b in ("torque", "force") and ys and max(ys) / max(min(ys), 1e-12) > 50:
-            ax.set_yscale("log")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"Pareto front ({', '.join(names)}), NSGA-II, {len(res.front)} certified designs")
-    return fig
+    n = len(res.panels())
+    return res.plot(fig=Figure(figsize=(4.6 * n, 4.0), layout="constrained"), marks=marks)
 
 
 def pareto(
@@ -325,8 +322,8 @@ def pareto(
         state = algorithm.ranked(view, Xp, Fp, Gp, draws, gen)
         budget = gen + more
     known: dict = {}
-    points = _exact_front(front, terms, names, limits, known)
-    points = _polished(points, problem, terms, names, limits, task, known)
+    points = _exact_front(front, terms, names, limits, known, executor)
+    points = _polished(points, problem, terms, names, limits, task, known, executor)
     F = np.array([_minimised_row(p.objectives, names) for p in points]) if points else np.zeros((0, len(names)))
     reference = _reference(F)
     message = (
@@ -366,18 +363,31 @@ def _reference(F: np.ndarray) -> np.ndarray:
     return worst + 0.1 * span
 
 
-def _exact_front(front, terms: EffortTerms, names, limits, known=None) -> list:
+def _exact_peaks(terms: EffortTerms, X: np.ndarray) -> tuple:
+    """(peak torque, peak force) of designs X over every sample (``EffortTerms.exact``, without its series)."""
+    torque, force, _ = terms.exact(X)
+    return torque, force
+
+
+def _exact_front(front, terms: EffortTerms, names, limits, known=None, executor=None) -> list:
     """FrontPoints with exact objectives (efforts on every sample, the certified least s), nondominated.
 
     ``known`` maps a design's bytes to its exact peaks ({"torque": N m, "force": N}, those the robot has
-    joints for), so a point is evaluated once.
+    joints for), so a point is evaluated once. The designs to evaluate are cut into ``workers_of(executor)``
+    chunks over the executor (each design's peaks are its own, so the cut changes no bit of them).
     """
     if not front:
         return []
     known = {} if known is None else known
     todo = [x for x, _ in front if x.tobytes() not in known]
     if todo and terms.needs_efforts:
-        torque, force, _ = terms.exact(np.array(todo))
+        X = np.array(todo)
+        n = 1 if executor is None else min(workers_of(executor), len(X))
+        if n <= 1:
+            parts = [_exact_peaks(terms, X)]
+        else:
+            parts = list(executor.map(_exact_peaks, [terms] * n, np.array_split(X, n)))
+        torque, force = (None if parts[0][k] is None else np.concatenate([q[k] for q in parts]) for k in (0, 1))
         for i, x in enumerate(todo):
             known[x.tobytes()] = {n: float(v[i]) for n, v in (("torque", torque), ("force", force)) if v is not None}
     points = []
@@ -397,7 +407,7 @@ def _exact_front(front, terms: EffortTerms, names, limits, known=None) -> list:
     return sorted((points[i] for i in keep), key=lambda p: p.objectives[names[0]])
 
 
-def _polished(points, problem, terms, names, limits, task, known) -> list:
+def _polished(points, problem, terms, names, limits, task, known, executor=None) -> list:
     """Every point of the front moved onto it: size minimised with no other objective worse (epsilon-
     constraint SLSQP on the active sets, as the single-objective GA's hybrid step); a point is replaced
     only when its polished design is certified, and the front is re-evaluated exactly."""
@@ -421,7 +431,7 @@ def _polished(points, problem, terms, names, limits, task, known) -> list:
         x, rep = certified(problem, task, x)
         if rep.feasible:
             candidates.append((x, rep))
-    return _exact_front(candidates, terms, names, limits, known)
+    return _exact_front(candidates, terms, names, limits, known, executor)
 
 
 def _caps_for(terms: EffortTerms, point: FrontPoint) -> np.ndarray:

@@ -45,6 +45,7 @@ from rprs.dynamics.paths import DEG, ReferencePath
 from rprs.dynamics.pose import ReachError
 from rprs.dynamics.robot import Robot, robot_of
 from rprs.dynamics.trajectory import Trajectory
+from rprs.util.figures import new_figure
 
 # Each kind of joint (``Joint.kind``): the ActuatorLimits fields of its effort and speed bounds, their
 # units, and the rprs retime flag of its effort bound.
@@ -453,18 +454,24 @@ class RetimeResult:
             out.update(original_duration_s_null_reason=why, speedup_null_reason=why, original_peak_rho_null_reason=why)
         return out
 
-    def figure(self):
-        """The share of each bound used along the retimed motion, and which bound is active (a Figure)."""
+    def plot(self, fig=None):
+        """The share of each bound used along the retimed motion, and which bound is active.
+
+        Parameters
+        ----------
+        fig : an empty figure to draw in (default a new pyplot figure)
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
         import matplotlib
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
         t, use, names = self.samples.t, self.utilisation(), self.bounds.names()
-        fig, (ax, ax2) = plt.subplots(
-            2, 1, figsize=(9, 6.5), sharex=True, constrained_layout=True, gridspec_kw={"height_ratios": [3, 2]}
-        )
-        colours = plt.get_cmap("tab20" if len(names) > 10 else "tab10")
+        if fig is None:
+            fig = new_figure((9, 6.5))
+        ax, ax2 = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 2]})
+        colours = matplotlib.colormaps["tab20" if len(names) > 10 else "tab10"]
         for i, n in enumerate(names):
             ax.plot(t, 100 * use[:, i], lw=1, color=colours(i), label=n, ls="-" if i < 6 else "--")
         ax.axhline(100, color="k", lw=0.8, ls=":")
@@ -487,8 +494,10 @@ class RetimeResult:
         ax2.grid(alpha=0.3)
         ax3 = ax2.twinx()
         ax3.plot(t, self.s, color="0.4", lw=1)
-        ax3.set_ylabel("path parameter s", color="0.4")
+        ax3.set_ylabel("path parameter s (1)", color="0.4")
         return fig
+
+    figure = plot  # the name it had
 
 
 def retime(

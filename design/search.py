@@ -26,10 +26,12 @@ import numpy as np
 
 from rprs.dynamics.params import MAX_LENGTH
 from rprs.dynamics.robot import Robot, get
+from rprs.util.figures import HIDDEN, in_a_row, legend, once, panel_axes, with_unit
 
 from .ga import DE, GA, Draws, MaxGenerations, Stall, best_index, check_seed, minimize
 from .ga import Feasible as FirstFeasible
 from .objectives import BIG as BIG_EFFORT
+from .objectives import UNITS
 from .problem import TASK_SLACK, SizingProblem, evaluate_population, polish
 from .task import BoxTask, Task
 from .workspace import Report
@@ -80,14 +82,133 @@ def design_of(robot: Robot, row, like=None):
 
 # ----------------------------------------------------------------------------- results
 
+# What a limit's margin (in the limit's own unit: rad, m, or "" for s) is drawn in: (unit, factor).
+SHOWN_IN = {"rad": ("deg", math.degrees(1.0)), "m": ("mm", 1e3), "": ("1", 1.0)}
+
+
+def objective_column(name: str) -> str:
+    """An objective's column in a front's table (front.csv): size_m, torque_Nm, force_N, margin_s."""
+    return f"{name}_{UNITS[name].replace(' ', '') or 's'}"
+
 
 @dataclass
-class SizingResult:
-    """The answer of one optimisation run.
+class FrontPoint:
+    """One design of the front (x: its row of the robot's variables, m), with its exact objectives
+    (SI; margin as the smallest s itself)."""
+
+    x: np.ndarray
+    objectives: dict
+    certified: bool
+    report: Report | None = None
+    robot: str = "rprs"
+
+    @property
+    def geometry(self):
+        return design_of(get(self.robot), self.x)
+
+    def as_dict(self) -> dict:
+        return {
+            **{v.name: float(x) for v, x in zip(get(self.robot).variables, self.x)},
+            "objectives": {k: float(v) for k, v in self.objectives.items()},
+            "certified": self.certified,
+        }
+
+
+class DesignResult:
+    """What a sizing run gives back, with one objective (``SizingResult``) or several (``ParetoResult``).
+
+    Both have one shape: ``front`` (a list of FrontPoint: the chosen design alone for one
+    objective, none when nothing is feasible), ``objectives`` (their names), ``feasible``,
+    ``certified``, the search's ``history`` (a dict a generation), ``evaluations``, ``seconds``,
+    ``generations``, ``message``, ``seed``, ``task``, ``limits``, ``bounds`` and ``robot``; a table
+    (``to_pandas``, with its columns' units in ``df.attrs["units"]``), a figure (``plot``),
+    ``as_dict`` and ``save``.
+    """
+
+    robot: str  # these three are fields of each result (dataclass), which __post_init__ completes
+    limits: Any
+    bounds: np.ndarray | None
+    default_panels: tuple[str, ...] = ()  # what ``plot`` draws when not told (``panels`` gives their keys)
+
+    def __post_init__(self):
+        rob = get(self.robot)
+        if self.limits is None:
+            self.limits = rob.limits()
+        if self.bounds is None:
+            self.bounds = default_bounds(rob)
+
+    @property
+    def variables(self) -> tuple[str, ...]:
+        return tuple(v.name for v in get(self.robot).variables)
+
+    def variable_columns(self) -> dict[str, str]:
+        """The design variables' columns (name_unit: r_m, l_m, ...) and their units."""
+        return {f"{v.name}_{v.unit}": v.unit for v in get(self.robot).variables}
+
+    def rows(self) -> tuple[list[dict], dict[str, str]]:
+        """(rows, units): the table's rows and the unit of each column ("" for text and flags)."""
+        raise NotImplementedError
+
+    def to_pandas(self):
+        """The run's designs as a table, SI; ``df.attrs["units"]`` maps every column to its unit ("" for text
+        and flags, "1" for a pure number). One objective: one row (the chosen design, or the closest one when
+        nothing is feasible): its variables, size_m, certified, feasible, the certificate's worst margin per
+        limit and the design's exact peak efforts when the search bounded them. Several: a row per front
+        point, as front.csv has."""
+        import pandas as pd
+
+        rows, units = self.rows()
+        df = pd.DataFrame(rows, columns=list(units))
+        df.attrs["units"] = units
+        return df
+
+    def panels(self, what=None) -> list[str]:
+        """The keys of the axes ``plot`` draws for ``what`` (default ``default_panels``)."""
+        raise NotImplementedError
+
+    def plot(self, what=None, fig=None, *, ax=None, label: str | None = None, marks=(), **kwargs):
+        """Draw the run, each axis labelled with its unit.
+
+        Parameters
+        ----------
+        what : panels. One objective: "history" (the best feasible size per generation, m) and "margins"
+            (the certificate's worst margin per limit as bars: deg, mm, or s itself); several: "front"
+            (the front in every pair of objectives)
+        fig : a figure to draw in: one this method drew with the same panels (drawn over) or an empty
+            one; default a new pyplot figure
+        ax : instead of fig, the axes to draw on, one per panel in the order of ``panels(what)``
+        label : the run's name in the legends
+        marks : (label, {objective: value}) pairs to show beside it: points beside a front, a level
+            (its size) on the history
+        kwargs : properties of the run's lines and markers
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        keys = self.panels(what)
+        fig, axes, new = panel_axes(keys, fig, ax, in_a_row, (4.6 * len(keys), 4.0))
+        for key, a in zip(keys, axes):
+            self.draw(key, a, label, marks, **kwargs)
+        if new:
+            fig.suptitle(self.title(), fontsize=10)
+        return fig
+
+    def draw(self, key: str, ax, label, marks, **kwargs) -> None:
+        """Draw the panel ``key`` on ``ax``."""
+        raise NotImplementedError
+
+    def title(self) -> str:
+        return ""
+
+
+@dataclass
+class SizingResult(DesignResult):
+    """The answer of one optimisation run (one objective: the size).
 
     ``geometry`` is the certified (or best feasible) design, None when nothing is
     feasible; ``x`` its row of the robot's variables (m); ``report`` its certificate over
-    the whole task.
+    the whole task. ``front`` is that design as a one-point front (``DesignResult``).
     """
 
     geometry: Any
@@ -112,16 +233,20 @@ class SizingResult:
     efforts: dict | None = None  # the effort bounds met, and the design's exact peaks (EffortTerms.describe)
     robot: str = "rprs"
 
-    def __post_init__(self):
-        rob = get(self.robot)
-        if self.limits is None:
-            self.limits = rob.limits()
-        if self.bounds is None:
-            self.bounds = default_bounds(rob)
+    default_panels = ("history", "margins")
 
     @property
-    def variables(self) -> tuple[str, ...]:
-        return tuple(v.name for v in get(self.robot).variables)
+    def objectives(self) -> tuple[str, ...]:
+        return ("size",)
+
+    @property
+    def front(self) -> list[FrontPoint]:
+        """The chosen design as a one-point front ([] when nothing is feasible)."""
+        if not self.feasible:
+            return []
+        return [
+            FrontPoint(np.asarray(self.x), {"size": float(self.objective)}, self.certified, self.report, self.robot)
+        ]
 
     def as_dict(self) -> dict:
         assert self.bounds is not None  # __post_init__ fills in the default
@@ -148,6 +273,82 @@ class SizingResult:
         if self.efforts is not None:
             out["efforts"] = self.efforts
         return out
+
+    def rows(self) -> tuple[list[dict], dict[str, str]]:
+        rob = get(self.robot)
+        units = self.variable_columns() | {objective_column("size"): "m", "certified": "", "feasible": ""}
+        row: dict = {column: float(v) for column, v in zip(self.variable_columns(), self.x)}
+        row |= {objective_column("size"): float(self.objective), "certified": self.certified}
+        row["feasible"] = self.feasible
+        for name in rob.limit_names:
+            unit = rob.limit_units.get(name, "")
+            column = f"{name}_margin_{unit}" if unit else f"{name}_margin"
+            units[column] = unit or "1"
+            worst = None if self.report is None else self.report.worst.get(name)
+            row[column] = np.nan if worst is None else float(worst.margin)
+        for key, name in (("peak_torque_Nm", "torque"), ("peak_force_N", "force")):
+            if self.efforts is not None and key in self.efforts:
+                units[objective_column(name)] = UNITS[name]
+                row[objective_column(name)] = self.efforts[key]
+        return [row], units
+
+    def panels(self, what=None) -> list[str]:
+        rob = get(self.robot)
+        groups = list(dict.fromkeys(SHOWN_IN[rob.limit_units.get(n, "")][0] for n in rob.limit_names))
+        if what is None:
+            what = self.default_panels if self.report is not None else ("history",)
+        names = [what] if isinstance(what, str) else list(what)
+        if "margins" in names and self.report is None:
+            raise ValueError(f"no certificate to draw: {self.message}")
+        out: list[str] = []
+        for n in names:
+            if n not in ("history", "margins"):
+                raise ValueError(f"unknown panel {n!r}: choose from history, margins")
+            out += ["history"] if n == "history" else [f"margins:{u}" for u in groups]
+        return out
+
+    def draw(self, key: str, ax, label, marks, **kwargs) -> None:
+        rob = get(self.robot)
+        size = " + ".join(v.name for v in rob.variables)
+        if key == "history":
+            gen = [h["generation"] for h in self.history]
+            best = [h["best_objective"] if h["best_violation"] == 0 else np.nan for h in self.history]
+            name = label or f"{self.method.upper()}, best feasible"
+            name += " (no generation feasible)" if np.all(np.isnan(best)) else ""
+            (line,) = ax.plot(gen, best, label=name if label else once(ax, name), **kwargs)
+            if self.certified:  # where the search ended: its design polished and certified
+                ax.axhline(self.objective, color=line.get_color(), ls=":", lw=1, label=once(ax, "certified design"))
+            for name, obj in marks:
+                if "size" in obj and math.isfinite(obj["size"]):
+                    ax.axhline(obj["size"], color="0.3", ls="--", lw=1, label=name)
+            ax.set_xlabel("generation (count)")
+            ax.set_ylabel(with_unit(f"best feasible {size}", "m"))
+            ax.grid(alpha=0.3)
+            legend(ax)
+            return
+        assert self.report is not None  # panels() asks for one
+        shown = key.split(":", 1)[1]
+        limits = [n for n in rob.limit_names if SHOWN_IN[rob.limit_units.get(n, "")][0] == shown]
+        values, ticks = [], []
+        for n in limits:
+            w = self.report.worst[n]
+            values.append(w.margin * SHOWN_IN[rob.limit_units.get(n, "")][1])
+            legs = getattr(w, "legs", None)
+            where = f"legs {legs[0]}, {legs[1]}" if legs else (f"leg {w.leg}" if w.leg else "")
+            ticks.append(f"{n}\n{where}" if where else n)
+        colours = ["tab:red" if v < 0 else "tab:green" for v in values]
+        bars = ax.bar(range(len(values)), values, width=0.6, color=colours, label=label or HIDDEN, **kwargs)
+        ax.bar_label(bars, fmt="%.3g", fontsize=8)
+        ax.set_xlim(-0.8, len(values) - 0.2)
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_xticks(range(len(values)), ticks, fontsize=8)
+        ax.set_xlabel("limit (name)")
+        ax.set_ylabel(with_unit("worst margin", shown))
+        ax.grid(alpha=0.3, axis="y")
+
+    def title(self) -> str:
+        state = "certified" if self.certified else ("feasible, not certified" if self.feasible else "infeasible")
+        return f"{self.method.upper()} sizing ({get(self.robot).title}, seed {self.seed}): {state}"
 
     def design_file(self, inertia=None):
         """The design file of this result (raises ValueError when nothing was feasible)."""
@@ -607,7 +808,10 @@ def least_d_max(task, r: float, l: float, limits=None) -> tuple[Any, Report]:
 
 
 __all__ = [
+    "DesignResult",
     "SizingResult",
+    "FrontPoint",
+    "objective_column",
     "Search",
     "optimize",
     "least_d_max",

@@ -22,7 +22,8 @@
 # 3. sizing a robot (r, l, d_max) for a box workspace, and for a path;
 # 4. the joint efforts of that robot along the path;
 # 5. a closed-loop run of the PC controller on it, plotted;
-# 6. the same run on MuJoCo, an independent multibody plant, and the difference.
+# 6. the same run on MuJoCo, an independent multibody plant, and the difference;
+# 7. a control law of your own, on both plants and exported to C.
 #
 # It runs top to bottom in about 30 s on a 2-core machine; on the very first run of the
 # toolkit there, part of that is compiling the C libraries it caches. The test suite
@@ -39,15 +40,23 @@
 # μ = [Px, Py, Pz, α, β, γ] with R = Rz(α)·Ry(β)·Rx(γ) (eq. 2). Everything is SI
 # (m, rad, N, N·m); degrees appear only when we print. See [Conventions](conventions.md).
 
+# %% [markdown]
+# The verbs a script needs are in the flat namespace, for any robot: `rprs.ik`, `rprs.fk`,
+# `rprs.reach`, `rprs.effort`, `rprs.optimize`, `rprs.simulate`, `rprs.export_controller`,
+# `rprs.load_design`, ... Everything else is in the subpackages `rprs.dynamics`, `rprs.design`
+# and `rprs.control`.
+
 # %%
 import math
-import warnings
+import tempfile
 
+import casadi as ca
 import matplotlib.pyplot as plt
 import numpy as np
 
-from rprs.control import Disturbances, Polygon, simulate
-from rprs.design import PathTask, check_box, optimize
+import rprs
+from rprs.control import ControlLaw, Disturbances, Polygon, load_law
+from rprs.design import PathTask, check_box
 from rprs.dynamics import (
     DESIGNS,
     TABLE2,
@@ -55,8 +64,6 @@ from rprs.dynamics import (
     GeometryBatch,
     ReachError,
     ReachLimits,
-    check_pose,
-    ik,
     margins,
     require_reachable,
     singularity_measure,
@@ -68,13 +75,12 @@ plt.rcParams.update({"figure.dpi": 80, "figure.figsize": (9, 4)})
 
 # %% [markdown]
 # The paper's Table 2 gives the platform an inertia diag(0.2, 0.02, 0.03) kg·m², which
-# no rigid body can have (0.2 > 0.02 + 0.03). The toolkit keeps the paper's values and
-# warns once per process when it simulates them. We have read that warning, so we
-# silence it here:
+# no rigid body can have (0.2 > 0.02 + 0.03). The toolkit keeps the paper's values,
+# `rprs model` says so (and the [model page](model.md) explains what each plant does with
+# them); an inertia of your own that no rigid body has is warned about once.
 
 # %%
 print("Table 2's platform is a real rigid body:", TABLE2.is_rigid_body_platform)
-warnings.filterwarnings("ignore", message=".*platform inertia")
 
 # %% [markdown]
 # ## 1. One pose: joints and margins
@@ -87,7 +93,7 @@ warnings.filterwarnings("ignore", message=".*platform inertia")
 # %%
 w3 = DESIGNS["paper-W3"]
 mu = np.array([0.05, 0.0, 0.2, 0.0, 0.0, 0.0])  # m, rad
-sol = ik(mu, w3)
+sol = rprs.ik(mu, w3)
 print("q =", np.array2string(sol.q, precision=9))
 print("theta (deg):", np.degrees(sol.theta))
 print("link elevation phi (deg):", np.degrees(sol.phi))
@@ -97,12 +103,12 @@ print("distance of each spherical joint to the axis rho (m):", sol.rho)
 # Every pose must meet four reach limits on every leg (SPEC section 1): link elevation
 # 5°–75°, axis clearance ρ_i ≥ 5 mm, stroke 0 ≤ d_i ≤ d_max, and the forward-singularity
 # margin s ≥ 0.05, where s(μ) = det J(μ) / det J(μ_home) is 1 at home (the platform
-# level on the axis, at the same height) and 0 on the singularity. `check_pose` reports
+# level on the axis, at the same height) and 0 on the singularity. `rprs.reach` reports
 # the margins and never raises; `require_reachable` raises a `ReachError` that names the
 # leg, the limit, the value and its bound.
 
 # %%
-report = check_pose(mu, w3)
+report = rprs.reach(mu, w3)
 print("reachable:", report.reachable, f"  s = {report.s:.4f}")
 for name, value in report.margins.items():  # per leg, or one value for the platform
     print(f"  margin {name:14s}", np.atleast_1d(value))
@@ -112,11 +118,12 @@ home = np.array([0.0, 0.0, 0.15, 0.0, 0.0, 0.0])
 on_the_circle = np.array([w3.r, 0.0, 0.15, 0.0, 0.0, 0.0])  # |P_xy| = r, level
 s_home = singularity_measure(home, w3)
 s_circle = singularity_measure(on_the_circle, w3)
-print(f"s at home = {s_home:.3f}; s at |P_xy| = r: {abs(s_circle):.0e} (zero to rounding)")
+on_circle = "below 1e-12" if abs(s_circle) < 1e-12 else f"{abs(s_circle):.0e}"
+print(f"s at home = {s_home:.3f}; s at |P_xy| = r: {on_circle} (zero to rounding)")
 try:
     require_reachable(on_the_circle, w3)
 except ReachError as e:
-    print("ReachError:", e)
+    print("ReachError:", str(e).split(", s =")[0])  # s there is zero to rounding: its digits are noise
 
 # %% [markdown]
 # ## 2. Sizing a robot for a box workspace
@@ -140,7 +147,7 @@ for name in ("paper-W1", "paper-W3"):
 # (`seed=1` by default), so it gives the same design every time.
 
 # %%
-w1 = optimize(box)
+w1 = rprs.optimize(box)
 g1 = w1.geometry
 assert g1 is not None and w1.report is not None  # None only when no design is feasible
 print(f"W1 design: r = {g1.r:.5f} m, l = {g1.l:.5f} m, d_max = {g1.d_max:.5f} m")
@@ -211,7 +218,7 @@ print("  crossings at t (s):", np.round(on_w3.crossings, 3))
 
 # %%
 limits = ReachLimits(stroke_reserve=0.01)
-sized = optimize(PathTask(polygon), limits=limits)
+sized = rprs.optimize(PathTask(polygon), limits=limits)
 geom = sized.geometry
 assert geom is not None and sized.report is not None  # None only when no design is feasible
 s_least = sized.report.worst["singularity"].margin + limits.s_min
@@ -246,20 +253,21 @@ for k, label in enumerate(("polygon design", "paper-W3")):
 # sample, the start included.
 
 # %%
-run = simulate(polygon, "pc", geom, disturbances=Disturbances.off())
+run = rprs.simulate(polygon, "pc", geom, disturbances=Disturbances.off())
 print(f"casadi plant: completed {run.completed}, crossings {run.singular_crossings}")
 print(f"casadi plant: kappa_rms = {run.kappa_rms_mm:.5f} mm, phi_rms = {run.phi_rms_deg:.5f} deg")
 print("peak |rho| per joint (N m x 3, N x 3):", run.peak_rho)
 
+# %% [markdown]
+# A result plots and tabulates itself, as python-control's do: `run.plot()` draws the path
+# from above, the pose errors and the joint efforts against time (crossings and a stop
+# marked), and `run.to_pandas()` is its time series, with each column's unit in
+# `df.attrs["units"]`.
+
 # %%
-assert run.mu_r is not None and run.mu is not None  # None only for a run streamed to a file (out=)
-fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-a.plot(run.mu_r[:, 0] * 1e3, run.mu_r[:, 1] * 1e3, "k--", lw=1, label="reference")
-a.plot(run.mu[:, 0] * 1e3, run.mu[:, 1] * 1e3, lw=1, label="PC, casadi plant")
-a.set(xlabel="Px (mm)", ylabel="Py (mm)", aspect="equal", title="the polygon from above (the two overlap)")
-a.legend(loc="center")
-b.semilogy(run.t, run.position_error * 1e3, lw=1)
-b.set(xlabel="t (s)", ylabel="|p_r - p| (mm)", title="position error", ylim=(1e-5, 10))
+df = run.to_pandas()
+print(f"time series: {len(df)} rows; {df.attrs['units']['rho_th1']} and {df.attrs['units']['rho_d1']} for rho")
+run.plot()
 plt.show()
 
 # %% [markdown]
@@ -272,7 +280,7 @@ plt.show()
 # physics, so the runs should agree closely.
 
 # %%
-mj = simulate(polygon, "pc", geom, plant="mujoco", disturbances=Disturbances.off())
+mj = rprs.simulate(polygon, "pc", geom, plant="mujoco", disturbances=Disturbances.off())
 assert mj.mu is not None  # None only for a run streamed to a file (out=)
 assert mj.kappa_rms_mm is not None and run.kappa_rms_mm is not None  # None only for a one-sample run
 dp = np.linalg.norm(mj.mu[:, :3] - run.mu[:, :3], axis=1)  # m, sample by sample
@@ -293,6 +301,45 @@ ax.legend()
 plt.show()
 
 # %% [markdown]
+# ## 8. Your own control law
+#
+# A control law is a Python function of CasADi expressions, wrapped in a `ControlLaw`. It is
+# given a `Terms` object `t`: what the controller measured (`t.mu`, `t.dmu`), the reference
+# (`t.mu_r`, `t.dmu_r`, `t.ddmu_r`), the law's own state and parameters (`t.state`, `t.p`), the
+# period `t.Ts`, and the robot's model terms at the measured pose with the controller's
+# inertias (`t.M`, `t.C_dmu`, `t.g`, `t.J`). It returns the task-space effort. Here is a
+# sliding-mode law with a boundary layer, which the package does not have: computed torque on
+# the sliding variable s = de + Λe, plus K·tanh(s/φ). The toolkit compiles it into the same
+# closed loop as the paper's laws (CTC, PCWO and PC are three `ControlLaw`s), on either plant,
+# and exports it as the same dependency-free C, which then runs inside the compiled loop.
+
+
+# %%
+def sliding_mode(t):
+    """Sliding-mode control with a boundary layer."""
+    e, de = t.mu_r - t.mu, t.dmu_r - t.dmu
+    s = de + t.p["Lam"] * e
+    a = t.ddmu_r + t.p["Lam"] * de + t.p["K"] * ca.tanh(s / t.p["phi"])
+    return t.M @ a + t.C_dmu + t.g
+
+
+SMC = ControlLaw("smc", sliding_mode, params={"Lam": [20.0] * 6, "K": [2.0] * 6, "phi": [0.05] * 6})
+mine = {
+    plant: rprs.simulate(polygon, SMC, geom, plant=plant, disturbances=Disturbances.off())
+    for plant in ("casadi", "mujoco")
+}
+for plant, r in mine.items():
+    print(f"sliding mode, {plant} plant: completed {r.completed}, kappa_rms = {r.kappa_rms_mm:.5f} mm")
+with tempfile.TemporaryDirectory() as tmp:
+    rprs.export_controller(f"{tmp}/smc", SMC, geom, steps=200)
+    c_law = load_law(f"{tmp}/smc", "smc", geom)
+    in_c = rprs.simulate(polygon, SMC, geom, disturbances=Disturbances.off(), law=c_law)
+diff = abs(in_c.kappa_rms_mm / mine["casadi"].kappa_rms_mm - 1)
+same = diff < 1e-12
+kappa_c = f"{in_c.kappa_rms_mm:.5f}"
+print(f"the exported C law in the loop: kappa_rms = {kappa_c} mm (relative difference below 1e-12: {same})")
+
+# %% [markdown]
 # ## Where to go from here
 #
 # The same steps from the command line (angles in degrees there, JSON in SI):
@@ -301,10 +348,11 @@ plt.show()
 # $ rprs ik --pose 0.05 0 0.2 0 0 0
 # $ rprs reach --workspace W1 --design paper-W3
 # $ rprs optimize --workspace W1
-# $ rprs optimize --path polygon --out polygon.json
-# $ rprs effort --path polygon --design polygon.json
-# $ rprs simulate --path polygon --controller pc --design polygon.json --no-noise
-# $ rprs simulate --path polygon --controller pc --design polygon.json --no-noise --plant mujoco
+# $ rprs optimize --path polygon --out results/polygon.json
+# $ rprs effort --path polygon --design results/polygon.json
+# $ rprs simulate --path polygon --controller pc --design results/polygon.json --no-noise
+# $ rprs simulate --path polygon --controller pc --design results/polygon.json --no-noise --plant mujoco
+# $ rprs simulate --path polygon --controller docs/examples/mylaws.py:SMC --design results/polygon.json
 # ```
 #
 # The [API reference](dynamics.md) documents every function used here, and the studies

@@ -302,4 +302,33 @@ def _build(cls, where, parent, values):
         raise DesignFileError(f"{where}: field '{parent}': {e}") from None
 
 
-__all__ = ["DesignFile", "DesignFileError", "FORMAT", "FORMAT_V1", "READS", "provenance"]
+def load_design(source) -> DesignFile:
+    """A design: a design file (JSON, see ``DesignFile``), or the name of a robot's built-in design.
+
+    ``load_design("paper-W3").geometry`` is Table 1's W3 design of the 3-RPRS; a name of another
+    robot's ``designs`` (the 6-UPS's among them) works too. DesignFileError when neither.
+    """
+    from .robot import robots
+
+    if isinstance(source, str) and not source.endswith(".json"):
+        for robot in robots().values():
+            if source in robot.designs:
+                return DesignFile(robot.designs[source], provenance={"design": source})
+        names = ", ".join(n for r in robots().values() for n in r.designs)
+        raise DesignFileError(f"{source!r} is neither a design file (.json) nor a built-in design ({names})")
+    return DesignFile.load(source)
+
+
+def save_design(path, design, *, limits=None, inertia=None, certified_for=None, certificate=None) -> Path:
+    """Write a design file atomically: ``design`` is a geometry, a ``DesignFile`` or a sizing result
+    (anything with ``design_file(inertia)``, which carries its certificate). Returns the path."""
+    if isinstance(design, DesignFile):
+        return design.save(path)
+    if hasattr(design, "design_file"):
+        return design.design_file(inertia).save(path)
+    return DesignFile(
+        design, limits, inertia, certified_for, certificate, provenance("rprs.save_design", None, 0)
+    ).save(path)
+
+
+__all__ = ["load_design", "save_design", "DesignFile", "DesignFileError", "FORMAT", "FORMAT_V1", "READS", "provenance"]

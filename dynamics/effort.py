@@ -311,7 +311,40 @@ def efforts(
     return Efforts(peak, peak_t, np.sqrt(sq / N), rho_all, rob.name)
 
 
+def first_unreachable(samples, geom, limits=None):
+    """(index, its ``PoseReport``) of the first sample that breaks a reach limit of the design's robot, or None."""
+    robot = robot_of(geom)
+    w = robot.worst_margin(robot.margins(samples.mu, geom, limits))
+    bad = np.logical_or.reduce([~(np.asarray(v) >= 0) for v in w.values()])
+    if not bad.any():
+        return None
+    k = int(np.argmax(bad))
+    return k, robot.check_pose(samples.mu[k], geom, limits)
+
+
+def path_efforts(path, geom, inertia=None, payload: float = 0.0, friction: Friction | None = None, limits=None):
+    """The joint efforts of one design along a timed path (SPEC's "effort"), a piece at a time.
+
+    Every sample is checked for reach first (``robot.check_pose``): ReachError naming the time, leg and
+    limit of the first sample the design cannot take. Returns ``Efforts`` of the one design (peak,
+    peak_time, rms per joint; ``peak_torque`` / ``peak_force`` by joint kind).
+    """
+    from .pose import ReachError
+
+    parts, counts = [], []
+    for piece in path_chunks(path):
+        bad = first_unreachable(piece, geom, limits)
+        if bad is not None:
+            k, report = bad
+            raise ReachError(report.violations, piece.mu[k], prefix=f"at t = {piece.t[k]:.6g} s: ")
+        parts.append(efforts(piece, geom, inertia, payload, friction))
+        counts.append(len(piece))
+    return Efforts.merge(parts, counts)
+
+
 __all__ = [
+    "first_unreachable",
+    "path_efforts",
     "TaskSamples",
     "Efforts",
     "efforts",

@@ -77,6 +77,11 @@ class FKSolution:
     iterations: int
     start: np.ndarray
 
+    @property
+    def mu(self) -> np.ndarray:
+        """The pose, under the name every robot's ``fk`` result has (``robot.FKResult.mu``)."""
+        return self.pose
+
 
 class FKError(ValueError):
     """Forward kinematics failed: q out of range, no convergence, or not in the asked mode."""

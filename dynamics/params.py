@@ -306,14 +306,25 @@ class BodyParameters:
         a, b, c = self.I_px, self.I_py, self.I_pz
         return a <= b + c and b <= a + c and c <= a + b
 
+    @property
+    def is_default_platform(self) -> bool:
+        """Whether diag(I_px, I_py, I_pz) is the robot's default (Table 2's for the 3-RPRS), or it scaled as a
+        whole (a controller's estimate): a platform inertia whose nature docs/model.md states."""
+        default = type(self)()
+        k = self.I_px / default.I_px
+        return all(math.isclose(getattr(self, f), k * getattr(default, f), rel_tol=1e-12) for f in ("I_py", "I_pz"))
+
     def warn_if_not_rigid(self) -> None:
-        """Warn once per process (and robot) that the platform inertia is not a rigid body's."""
-        if not self.is_rigid_body_platform:
-            kept = "(kept as the paper's Table 2)" if self == type(self)() else "(kept as given)"
+        """Warn once per process (and robot) that a platform inertia of the caller's own is not a rigid body's.
+
+        Table 2's diag(0.2, 0.02, 0.03) is not one either, but that is the paper's, documented
+        (docs/model.md) and stated by ``rprs model``: it is not warned about on every run.
+        """
+        if not self.is_rigid_body_platform and not self.is_default_platform:
             warn_once(
                 ("platform inertia", self.ROBOT),
                 f"{self.ROBOT + ' ' if self.ROBOT else ''}platform inertia diag({self.I_px}, {self.I_py}, "
-                f"{self.I_pz}) breaks the rigid-body triangle inequality; no real body has it {kept}",
+                f"{self.I_pz}) breaks the rigid-body triangle inequality; no real body has it (kept as given)",
             )
 
 

@@ -374,4 +374,33 @@ def robot_of(geom) -> Robot:
     return get(getattr(geom, "robot_name", DEFAULT))
 
 
-__all__ = ["Robot", "Variable", "Joint", "FKError", "FKResult", "robots", "get", "robot_of", "DEFAULT"]
+def ik(mu, geom, limits=None, check: bool = False):
+    """Inverse kinematics of any robot's design (``Robot.ik``): an object with ``q``, ``defined`` and ``reachable``."""
+    return robot_of(geom).ik(mu, geom, limits, check)
+
+
+def fk(q, geom, start=None):
+    """Forward kinematics of any robot's design (``Robot.fk``): the pose ``mu`` of the joint coordinates q."""
+    return robot_of(geom).fk(q, geom, start)
+
+
+def reach(mu, geom, limits=None):
+    """Whether a design takes a pose, against every limit of its robot (``Robot.check_pose``): a report with
+    ``reachable`` and its ``violations`` (each naming the leg, the limit and the value)."""
+    return robot_of(geom).check_pose(mu, geom, limits)
+
+
+__all__ = [
+    "Robot",
+    "Variable",
+    "Joint",
+    "FKError",
+    "FKResult",
+    "robots",
+    "get",
+    "robot_of",
+    "DEFAULT",
+    "ik",
+    "fk",
+    "reach",
+]

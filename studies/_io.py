@@ -15,7 +15,7 @@ from pathlib import Path
 from rprs.util import runtime
 from rprs.util.files import atomic_write, incomplete_name, put_in_place
 
-__all__ = ["write_text", "save_figure", "markdown_table", "run_study", "fmt"]
+__all__ = ["write_text", "save_figure", "markdown_table", "run_study", "fmt", "pyplot", "headless"]
 
 # While run_study runs a study: each file it wrote -> where it is until the study ends well.
 _pending: dict[Path, Path] | None = None
@@ -48,13 +48,17 @@ def save_figure(fig, path: Path, dpi: int = 120) -> Path:
 
 
 def pyplot():
-    """matplotlib's pyplot on the headless Agg backend."""
-    import matplotlib
-
-    matplotlib.use("Agg")
+    """matplotlib's pyplot (on the headless Agg backend when the study runs from its command line)."""
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def headless() -> None:
+    """Draw off-screen, on matplotlib's Agg backend: a study's command line writes its figures to files."""
+    import matplotlib
+
+    matplotlib.use("Agg")
 
 
 def fmt(v, spec: str = ".4g") -> str:
@@ -101,8 +105,12 @@ def run_study(
     ap = argparse.ArgumentParser(
         prog=f"python -m studies.{name}", description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--out", default="results", help="output folder (default results/)")
-    ap.add_argument("--quick", action="store_true", help="a reduced run that finishes in about a minute or less")
+    ap.add_argument("--out", help="output folder (default results/, or results/quick/ with --quick)")
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="a reduced run that finishes in about a minute or less (into results/quick/ unless --out is given)",
+    )
     if workers:
         ap.add_argument("--workers", type=int, help="processes (default: all cores)")
     if scheduler:
@@ -116,6 +124,8 @@ def run_study(
         extra(ap)
     a = vars(ap.parse_args())
     out, quick, debug = a.pop("out"), a.pop("quick"), a.pop("debug")
+    if out is None:  # a quick run never replaces the full results
+        out = "results/quick" if quick else "results"
     if a.get("workers") is not None and a["workers"] < 1:
         ap.error("--workers needs at least 1")
     if a.get("scheduler") and a.get("workers") is not None:
@@ -138,6 +148,7 @@ def run_study(
     global _pending
     stopped = False
     _pending = {}
+    headless()
     try:
         main(out, "quick" if quick else "full", **a)
         if not was_interrupted():

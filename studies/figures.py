@@ -61,23 +61,16 @@ def tracking_figure(results: dict, title: str):
 
 
 def error_figure(runs: dict):
+    """Fig. 7: each run's pose-error norms (``SimulationResult.plot``), a column per path, on log scales."""
     plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(12, 6.5), sharex="col", constrained_layout=True)
     for col, path in enumerate(("circle", "polygon")):
-        for c in CONTROLLERS:
+        for c in CONTROLLERS:  # the crossings marked are PC's, as they always were
             r = runs[(path, c, "disturbed")]
-            axes[0, col].semilogy(r.t, 1e3 * r.position_error + 1e-6, color=COLORS[c], lw=0.8, label=c.upper())
-            axes[1, col].semilogy(r.t, np.degrees(r.orientation_error) + 1e-7, color=COLORS[c], lw=0.8)
-        for t in runs[(path, "pc", "disturbed")].singular_crossings:
-            for ax in axes[:, col]:
-                ax.axvline(t, color="gray", ls=":", lw=0.8)
+            r.plot("errors", ax=axes[:, col], label=c.upper(), marks=c == "pc", color=COLORS[c], lw=0.8)
         axes[0, col].set_title(f"{path} (dotted: forward-singularity crossings)")
-        axes[0, col].set_ylabel("|p_r - p| (mm)")
-        axes[1, col].set_ylabel("|o_r - o| (deg)")
-        axes[1, col].set_xlabel("t (s)")
-        axes[0, col].legend()
         for ax in axes[:, col]:
-            ax.grid(alpha=0.3, which="both")
+            ax.set_yscale("log")
     fig.suptitle("Fig. 7: norms of the pose errors against time (paper-W3, disturbances on, seed 0)")
     return fig
 

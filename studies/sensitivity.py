@@ -19,6 +19,8 @@ import numpy as np
 import pandas as pd
 
 from rprs.control import CONTROLLERS, Circle, Gains, RunSpec, run_batch
+from rprs.control.batch import RunList
+from rprs.util.figures import column_label
 from rprs.util.parallel import open_executor
 
 from ._io import markdown_table, pyplot, run_study, save_figure, write_text
@@ -31,6 +33,9 @@ FULL = {
 }
 QUICK = {"estimate_scale": [0.8, 1.2], "payload_kg": [0.0, 2.5], "omega_rad_s": [0.1, 2.0], "gain_factor": [0.5, 2.0]}
 GAINS_OF = {"ctc": (), "pcwo": ("K", "Lam"), "pc": ("K", "Lam", "Gamma")}  # gains each controller has
+# The unit of each sweep's value, by the first word of its name (a gain's value is a factor on it).
+UNITS = {"estimate": "1", "payload": "kg", "omega": "rad/s", "gain": "1"}
+COLORS = {"ctc": "tab:red", "pcwo": "tab:orange", "pc": "tab:blue"}
 
 
 def specs(values, duration, seeds):
@@ -120,43 +125,37 @@ def _markdown(df, quick) -> str:
     return "\n".join(md)
 
 
-def _figures(df, outcomes, out):
+def _figures(df, outcomes: RunList, out):
     plt = pyplot()
-    colors = {"ctc": "tab:red", "pcwo": "tab:orange", "pc": "tab:blue"}
+    styles = {c: {"color": color, "label": c.upper()} for c, color in COLORS.items()}
     sweeps = [s for s in df.sweep.unique() if s != "monte_carlo"]
     paths = []
     for fig_no, metric, label in ((8, "kappa_rms_mm", "kappa_rms (mm)"), (9, "phi_rms_deg", "phi_rms (deg)")):
         n = len(sweeps)
         fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.4), constrained_layout=True)
-        for ax, sweep in zip(np.atleast_1d(axes), sweeps):
-            sub = df[df.sweep == sweep]
-            for c, g in sub.groupby("controller"):
-                ax.plot(g.value, g[metric], "o-", color=colors[c], label=c.upper())
-            ax.set_xlabel(sweep)
-            ax.set_ylabel(label)
-            ax.grid(alpha=0.3)
-        np.atleast_1d(axes)[0].legend()
+        for k, (ax, sweep) in enumerate(zip(np.atleast_1d(axes), sweeps)):
+            unit = UNITS[sweep.split("_")[0]]
+            outcomes.where(sweep=sweep).plot("value", metric, "controller", ax=ax, styles=styles)
+            ax.set_xlabel(column_label(sweep, unit))  # "payload (kg)": the swept value's name and unit
+            if k:
+                ax.get_legend().remove()  # one legend, on the first
         fig.suptitle(f"Fig. {fig_no}: {label} against each swept parameter (circle, paper-W3)")
         paths.append(save_figure(fig, out / f"fig{fig_no}_{metric}.png"))
     # Figs 10-11: error norms against time for the extremes of each physical sweep.
-    picks = [(o, dict(o.spec.labels)) for o in outcomes if o.spec.controller == "pc"]
-    cases = [(o, lab) for o, lab in picks if lab["sweep"] in ("estimate_scale", "payload_kg", "omega_rad_s")]
-    for fig_no, attr, label, scale in (
-        (10, "position_error", "|p_r - p| (mm)", 1e3),
-        (11, "orientation_error", "|o_r - o| (deg)", 180 / np.pi),
+    pc = outcomes.where(controller="pc")
+    for fig_no, panel, label in (
+        (10, "position_error", "|p_r - p| (mm)"),
+        (11, "orientation_error", "|o_r - o| (deg)"),
     ):
         fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), constrained_layout=True)
         for ax, sweep in zip(axes, ("estimate_scale", "payload_kg", "omega_rad_s")):
-            mine = [(o, lab) for o, lab in cases if lab["sweep"] == sweep]
-            for o, lab in (mine[0], mine[-1]) if mine else ():
-                ax.semilogy(o.t, scale * getattr(o, attr) + 1e-9, lw=0.8, label=f"{sweep} = {lab['value']}")
-            ax.set_xlabel("t (s)")
-            ax.set_ylabel(label)
+            mine = pc.where(sweep=sweep)
+            for o in (mine[0], mine[-1]) if mine else ():
+                o.plot(panel, ax=ax, label=f"{sweep} = {dict(o.spec.labels)['value']}", marks=False)
+            ax.set_yscale("log")
             ax.set_title(f"PC, {sweep}")
-            ax.grid(alpha=0.3, which="both")
-            ax.legend(fontsize=8)
         fig.suptitle(f"Fig. {fig_no}: {label} against time, PC at the ends of each sweep")
-        paths.append(save_figure(fig, out / f"fig{fig_no}_{attr}.png"))
+        paths.append(save_figure(fig, out / f"fig{fig_no}_{panel}.png"))
     return paths
 
 

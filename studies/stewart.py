@@ -541,14 +541,8 @@ def tracking_figure(outcomes, tasks):
                 continue
             style = dict(color=COLORS[o.spec.controller], ls=STYLES[lab["robot"]], lw=1.1)
             name = f"{lab['robot']} {o.spec.controller.upper()}"
-            axes[0, j].plot(o.t, 1e3 * o.position_error, label=name, **style)
-            axes[1, j].plot(o.t, np.degrees(o.orientation_error), **style)
+            o.plot("errors", ax=axes[:, j], label=name, **style)
         axes[0, j].set_title(f"{task} (6-UPS 0.30 m higher), deterministic, CasADi plant", fontsize=10)
-        axes[0, j].set_ylabel("position error |p_r - p| (mm)")
-        axes[1, j].set_ylabel("orientation error |o_r - o| (deg)")
-        axes[1, j].set_xlabel("t (s)")
-        for ax in axes[:, j]:
-            ax.grid(alpha=0.3)
         axes[0, j].legend(fontsize=8, ncol=2)
     return fig
 

@@ -93,7 +93,7 @@ def main(out_dir="results", budget="full", scheduler=None) -> list[Path]:
     out = Path(out_dir)
     quick = budget == "quick"
     ga_opts: dict = {}  # the GA takes seconds; quick only skips the DE baseline
-    rows, histories = [], {}
+    rows, searches = [], {}
     with open_executor(scheduler) as ex:
         for ws, box in WORKSPACES.items():
             paper = DESIGNS[PAPER_DESIGN_FOR[ws]]
@@ -111,7 +111,7 @@ def main(out_dir="results", budget="full", scheduler=None) -> list[Path]:
             for method in ("ga",) if quick else ("ga", "de"):
                 print(f"table1: {ws} with {method} ...", file=sys.stderr, flush=True)
                 res = optimize(box, seed=1, method=method, executor=ex if method == "ga" else None, **ga_opts)
-                histories[(ws, method, 1.0)] = res.history
+                searches[(ws, method, 1.0)] = res
                 rows.append(
                     _row(
                         ws,
@@ -125,7 +125,7 @@ def main(out_dir="results", budget="full", scheduler=None) -> list[Path]:
                 )
                 if not res.feasible and method == "ga":
                     res2 = optimize(box, seed=1, method=method, d_max_bound=RELAXED_D_MAX, executor=ex, **ga_opts)
-                    histories[(ws, method, RELAXED_D_MAX)] = res2.history
+                    searches[(ws, method, RELAXED_D_MAX)] = res2
                     rows.append(
                         _row(
                             ws,
@@ -152,7 +152,7 @@ def main(out_dir="results", budget="full", scheduler=None) -> list[Path]:
         markdown_table(df.drop(columns=["x", "y", "z"])),
     ]
     paths.append(write_text(out / "table1.md", "\n".join(md)))
-    paths.append(_convergence_figure(histories, out / "table1_convergence.png"))
+    paths.append(_convergence_figure(searches, out / "table1_convergence.png"))
     ours = {r["workspace"]: r for r in rows if r["source"].startswith("ours (ga") and r["feasible"]}
     paths.append(_margins_figure(ours, out / "table1_margins.png"))
     print("\nTable 1, r / l / d_max in m (paper's value beside ours):")
@@ -166,18 +166,15 @@ def main(out_dir="results", budget="full", scheduler=None) -> list[Path]:
     return paths
 
 
-def _convergence_figure(histories, path):
+def _convergence_figure(searches, path):
+    """The best feasible size per generation of every search (``SizingResult.plot``'s history), on one axes."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
-    for (ws, method, bound), h in histories.items():
-        gen = [x["generation"] for x in h]
-        best = [x["best_objective"] if x["best_violation"] == 0 else np.nan for x in h]
-        ax.plot(gen, best, label=f"{ws} {method.upper()} (d_max < {bound:g} m)", ls="-" if method == "ga" else "--")
-    ax.set_xlabel("generation")
-    ax.set_ylabel("best feasible r + l + d_max (m)")
+    for (ws, method, bound), res in searches.items():
+        res.plot(
+            "history", ax=ax, label=f"{ws} {method.upper()} (d_max < {bound:g} m)", ls="-" if method == "ga" else "--"
+        )
     ax.set_title("Geometry optimisation: convergence")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
     return save_figure(fig, path)
 
 

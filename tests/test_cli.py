@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import errors, rprs, strict_json
-from rprs.cli import COMMANDS
+from rprs.cli import ALIASES, COMMANDS
 
 POSE = ["--pose", "0.05", "0", "0.2", "0", "0", "0"]
 JOINTS = ["--joints", "0", "72.00823", "-72.00823", "0.5874934", "0.5317686", "0.5317686"]
@@ -39,6 +39,30 @@ def test_reach_w3_names_every_broken_limit():
     assert r.returncode == 1
     out = strict_json(r.stdout)
     assert out["feasible"] is False and out["broken"] == ["clearance", "singularity"]
+
+
+def test_reach_shows_a_margin_at_a_pole_of_s_as_its_bound():
+    """On W3, paper-W3's leg 1 joint crosses the base axis, where s changes sign through infinity: the least s
+    found is only how near the scan came (its digits change with the libraries). The text shows the bound; the
+    JSON keeps the number found, finite, and its pose."""
+    from rprs.cli.kinematics import POLE_MARGIN
+
+    r = rprs("reach", "--workspace", "W3", "--design", "paper-W3")
+    assert r.returncode == 1
+    (line,) = [x for x in r.stdout.splitlines() if x.lstrip().startswith("singularity")]
+    assert line.split() == [
+        *"singularity worst margin < -1000 near a pole of s, where det J is unbounded".split(),
+        *"(--json has the pose found) BROKEN (sampled)".split(),
+    ]
+    out = strict_json(rprs("reach", "--workspace", "W3", "--design", "paper-W3", "--json").stdout)
+    worst = out["worst"]["singularity"]
+    assert POLE_MARGIN == -1000 and worst["margin"] < POLE_MARGIN and len(worst["pose"]) == 6
+
+    # A least s that is a true minimum is shown as it is, with where and when (the circle passes 5.5 mm from
+    # the axis on paper-W3).
+    r = rprs("reach", "--path", "circle", "--design", "paper-W3")
+    (line,) = [x for x in r.stdout.splitlines() if x.lstrip().startswith("singularity")]
+    assert line.split()[:10] == "singularity worst margin -41.52 at t = 48.015 s P".split()
 
 
 def test_reach_along_a_path_gives_the_time_of_each_worst_margin():
@@ -125,20 +149,33 @@ def test_out_that_is_an_existing_file_is_refused_before_the_run(tmp_path):
 
 def test_every_command_has_help():
     assert set(COMMANDS) >= {"ik", "fk", "reach", "model", "effort", "optimize", "simulate", "export"}
-    for cmd in COMMANDS:
+    for cmd in (*COMMANDS, *ALIASES):
         r = rprs(cmd, "--help")
         assert r.returncode == 0 and "--json" in r.stdout and "--debug" in r.stdout, cmd
+        assert "``" not in r.stdout, f"rprs {cmd} --help shows reST markup"  # the docstrings' ``x``, as plain x
+    r = rprs("--help")
+    assert r.returncode == 0 and "``" not in r.stdout and "<key>_null_reason" in r.stdout
     r = rprs("--version")
     from importlib.metadata import version
 
     assert r.returncode == 0 and r.stdout.strip() == f"rprs {version('rprs')}"
 
 
+def test_optimise_is_optimize():
+    r = rprs("--help")
+    assert "optimize (optimise)" in r.stdout  # the alias is shown
+    a = strict_json(rprs("optimise", "--workspace", "W1", "--quiet", "--json").stdout)
+    b = strict_json(rprs("optimize", "--workspace", "W1", "--quiet", "--json").stdout)
+    assert a["feasible"] and [a[k] for k in ("r", "l", "d_max")] == [b[k] for k in ("r", "l", "d_max")]
+    r = rprs("optimise", "--workspace", "W1", "--pop", "2")
+    assert r.returncode == 2 and errors(r)[0].startswith("rprs optimize: error: ")  # named as the command
+
+
 def test_model_json_keys_and_static_efforts():
     r = rprs("model", *POSE, "--json")
     assert r.returncode == 0
     out = strict_json(r.stdout)
-    assert set(out) == {"q", "J", "M", "g", "C", "C_mudot", "rho_static"}
+    assert set(out) == {"q", "J", "M", "g", "C", "C_mudot", "rho_static", "platform_inertia"}
     assert out["g"][2] == pytest.approx(19.1295, abs=1e-9)
     r = rprs("model", "--pose", "0.064", "0", "0.2", "0", "0", "0")
     assert r.returncode == 1 and "forward singularity" in r.stderr
@@ -199,6 +236,65 @@ def test_ik_at_an_undefined_pose_gives_null_and_why():
     out = strict_json(rprs("ik", "--pose", "-0.064", "0", "0.2", "0", "0", "0", "--json").stdout)
     assert out["s"] is None and "axis" in out["s_null_reason"]
     assert out["defined"] == [False, True, True]
+
+
+def test_the_papers_platform_inertia_is_stated_by_model_not_warned_on_every_run():
+    # Table 2's diag(0.2, 0.02, 0.03) is no rigid body's: rprs model says so for the design it shows ...
+    r = rprs("model", *POSE)
+    assert r.returncode == 0 and r.stderr == ""
+    assert "platform inertia: diag(0.2, 0.02, 0.03) kg m^2" in r.stdout and "triangle inequality" in r.stdout
+    out = strict_json(rprs("model", *POSE, "--json").stdout)["platform_inertia"]
+    assert (
+        out["diag_kg_m2"] == [0.2, 0.02, 0.03] and out["rigid_body"] is False and "(0.2 > 0.02 + 0.03)" in out["note"]
+    )
+    ups = strict_json(rprs("model", "--robot", "ups", "--pose", "0", "0", "0.35", "0", "0", "0", "--json").stdout)
+    assert ups["platform_inertia"]["rigid_body"] is True
+    # ... and the runs on it, on both plants, do not warn about it.
+    for plant in ("casadi", "mujoco"):
+        r = rprs(
+            "simulate",
+            "--path",
+            "polygon",
+            "--controller",
+            "pc",
+            "--design",
+            "vp",
+            "--plant",
+            plant,
+            "--duration",
+            "0.2",
+        )
+        assert r.returncode == 0 and r.stderr == "", r.stderr
+    r = rprs("effort", "--path", "polygon", "--design", "vp")
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    # In Python too; an inertia of the caller's own that no rigid body has is warned about, once a process.
+    script = (
+        "import warnings\n"
+        "warnings.simplefilter('always')\n"
+        "from rprs.control import Polygon, simulate\n"
+        "from rprs.dynamics import DESIGNS, TABLE2, Inertia\n"
+        "with warnings.catch_warnings(record=True) as seen:\n"
+        "    simulate(Polygon(), 'pc', DESIGNS['vp'], duration=0.2, plant='mujoco')\n"
+        "    TABLE2.scaled(0.9).warn_if_not_rigid()\n"
+        "assert not seen, [str(w.message) for w in seen]\n"
+        "with warnings.catch_warnings(record=True) as seen:\n"
+        "    for _ in range(2):\n"
+        "        simulate(Polygon(), 'pc', DESIGNS['vp'], duration=0.2, inertia=Inertia(I_px=0.3), plant='mujoco')\n"
+        "said = [str(w.message) for w in seen]\n"
+        "assert len(said) == 2 and 'triangle inequality' in said[0] and 'written after compilation' in said[1], said\n"
+    )
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+
+
+def test_simulate_says_none_when_nothing_crosses():
+    r = rprs("simulate", "--path", "polygon", "--controller", "pc", "--design", "vp", "--no-noise", "--duration", "1")
+    assert r.returncode == 0 and "forward-singularity crossings: none" in r.stdout.splitlines()
+    assert "t = none" not in r.stdout
+    r = rprs("simulate", "--path", "circle", "--controller", "pc", "--no-noise", "--duration", "5", "--json")
+    assert strict_json(r.stdout)["singular_crossings"][0] == pytest.approx(4.39, abs=0.01)  # the JSON as it was
+    r = rprs("simulate", "--path", "circle", "--controller", "pc", "--no-noise", "--duration", "5")
+    assert "forward-singularity crossings at t = 4.39 s" in r.stdout
 
 
 def test_simulate_forms(tmp_path):

@@ -257,7 +257,7 @@ def test_a_local_cluster_without_the_clients_disk_gives_the_pools_numbers(tmp_pa
         assert s["loaded"] and all(ours[name] == digest for name, digest in s["loaded"].items())  # our binaries
         assert set(s["loaded"]) <= set(s["files"])  # installed into the worker's own cache
     needed = {name.split("_")[1] for s in states for name in s["loaded"]}
-    assert {"closed", "ou", "model"} <= needed  # the closed loop, the disturbance, the effort model
+    assert {"closed", "model"} <= needed  # the closed loop, the effort model (the disturbance needs none)
 
 
 def test_a_worker_killed_mid_sweep_costs_only_its_own_tasks(tmp_path):
@@ -353,7 +353,7 @@ def test_a_study_on_a_scheduler_and_workers_started_as_the_docs_say(tmp_path):
     rows = [_read_exact(tmp_path / where / "table4.csv").drop(columns="seconds") for where in ("local", "remote")]
     assert len(rows[0]) == 12 and rows[0].equals(rows[1])
     shipped = sorted(f.name for f in (tmp_path / "worker-cache").glob("*.so"))
-    assert [n.split("_")[1] for n in shipped] == ["closed", "ou"], shipped  # the client's, into the worker's cache
+    assert [n.split("_")[1] for n in shipped] == ["closed"], shipped  # the client's, into the worker's cache
     assert "compiling" not in logs[1] and "virtual machine" not in logs[1], logs[1][-2000:]
 
 

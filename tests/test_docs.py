@@ -5,12 +5,14 @@ generated from it, executed, by ``python docs/make_tutorial.py``. Here the noteb
 generated again from the source and executed in a fresh kernel; the numbers its cells
 print are checked against what can be derived or is known (SPEC's check values, the
 certified W1 optimum, MuJoCo against the CasADi plant), and so are those of the committed
-notebook, which the site shows. These tests need the docs extra (pip install -e ".[docs]");
-without it they are skipped with a message.
+notebook, which the site shows; its outputs must also be those of the fresh run, cell by cell,
+but for wall times and memory addresses (else: ``python docs/make_tutorial.py``). These tests
+need the docs extra (pip install -e ".[docs]"); without it they are skipped with a message.
 """
 
 from __future__ import annotations
 
+import base64
 import copy
 import html
 import importlib
@@ -21,6 +23,7 @@ import subprocess
 import sys
 
 import pytest
+from test_doc_examples import without_wall_times
 
 from conftest import ROOT
 
@@ -129,7 +132,83 @@ def check_numbers(nb) -> None:
     assert number(out, r"largest position difference between the plants: ([0-9.]+) um") < 10
     assert number(out, r"largest constraint violation in MuJoCo: ([0-9.]+) um") < 1
 
+    # A law of the reader's own: on both plants within 1 %, and its exported C in the loop the same law.
+    k_smc = number(out, r"sliding mode, casadi plant: completed True, kappa_rms = ([0-9.]+) mm")
+    assert number(out, r"sliding mode, mujoco plant: completed True, kappa_rms = ([0-9.]+) mm") == pytest.approx(
+        k_smc, rel=0.01
+    )
+    assert k_smc < k_casadi  # its stiffer loop tracks the polygon closer than PC
+    assert re.search(
+        r"the exported C law in the loop: kappa_rms = [0-9.]+ mm \(relative difference below 1e-12: True\)", out
+    )
+
     assert figures(nb) == 3  # the s map, the closed loop, both plants
+
+
+ADDRESS = re.compile(r"\b0x[0-9a-fA-F]+\b")  # a memory address (<... object at 0x7f...>)
+
+
+def shown(nb) -> list[list[tuple[str, str]]]:
+    """What each code cell shows, as the site renders it: its streams (consecutive chunks of one stream joined:
+    how a kernel cuts them is timing), error names and messages, and each display's text and MIME types, with
+    an image's pixel size in place of its bytes (those change with matplotlib's version, not with what it
+    plots). Wall times (as the docs' examples normalise them) and memory addresses are made alike."""
+
+    def alike(text: str) -> str:
+        return ADDRESS.sub("0x<address>", without_wall_times(text))
+
+    def png_size(data: str) -> str:
+        head = base64.b64decode("".join(data.split())[:32])  # PNG's IHDR chunk: width and height at bytes 16-24
+        return f"image/png {int.from_bytes(head[16:20], 'big')}x{int.from_bytes(head[20:24], 'big')}"
+
+    out = []
+    for c in nb.cells:
+        if c.cell_type != "code":
+            continue
+        items: list[tuple[str, str]] = []
+        for o in c.get("outputs", []):
+            if o.output_type == "stream":
+                if items and items[-1][0] == o.name:
+                    items[-1] = (o.name, items[-1][1] + o.text)
+                else:
+                    items.append((o.name, o.text))
+            elif o.output_type == "error":
+                items.append(("error", f"{o.ename}: {o.evalue}"))
+            else:
+                data = o.get("data", {})
+                kinds = ", ".join(png_size(v) if k == "image/png" else k for k, v in sorted(data.items()))
+                items.append((o.output_type, f"{data.get('text/plain', '')} [{kinds}]"))
+        out.append([(name, alike(text)) for name, text in items])
+    return out
+
+
+def test_committed_outputs_are_those_of_a_fresh_run(make, executed, committed, tmp_path):
+    """The site shows the committed notebook's outputs: they must be what running the tutorial prints now."""
+    nbformat = _tools()
+    fresh = tmp_path / "tutorial.ipynb"
+    make["write"](copy.deepcopy(executed), fresh)  # what python docs/make_tutorial.py would commit
+    now, then = shown(nbformat.read(fresh, as_version=4)), shown(committed)
+    assert len(now) == len(then), "docs/tutorial.ipynb has other cells than docs/tutorial.py"
+    for k, (a, b) in enumerate(zip(then, now)):
+        assert a == b, (
+            f"code cell {k + 1} of docs/tutorial.ipynb shows\n{a}\nbut a fresh run of docs/tutorial.py shows\n{b}\n"
+            "regenerate it: python docs/make_tutorial.py"
+        )
+
+
+def test_a_changed_output_is_a_difference(committed):
+    """The comparison above can fail: one printed digit changed is a difference; a wall time or an address is not."""
+
+    def edited(edit):
+        nb = copy.deepcopy(committed)
+        out = next(o for c in nb.cells if c.cell_type == "code" for o in c.outputs if "W1 size" in o.get("text", ""))
+        out["text"] = edit(out["text"])
+        return shown(nb)
+
+    assert edited(lambda t: t.replace("= 0.95641 m", "= 0.95642 m")) != shown(committed)
+    assert edited(lambda t: t + "done in 1.5 s, <Figure at 0x7f00aa>\n") == edited(
+        lambda t: t + "done in 2.75 s, <Figure at 0x7f11bb>\n"
+    )
 
 
 def test_notebook_is_generated_from_its_source(make, committed):

@@ -276,7 +276,7 @@ def test_gains_of_the_controller_are_baked_in_and_stated(tmp_path):
 @pytest.mark.parametrize(
     "flags,what",
     [
-        (["--controller", "lqr"], "invalid choice"),
+        (["--controller", "lqr"], "give ctc, pcwo, pc or FILE.py:NAME"),
         (["--controller", "pc", "--gains", "10", "-2", "10"], "must not be negative"),
         (["--controller", "ctc", "--kp", "-1"], "must not be negative"),
         (["--controller", "pc", "--kp", "100"], "--kp is a gain of ctc"),
@@ -476,7 +476,7 @@ int rprs_pc_step(const double mu[6], const double dmu[6], const double ref[18], 
   *(volatile double *)0 = 1.0;  /* a bug of the law's own: SIGSEGV */
   return 0;
 }
-void rprs_pc_eta(const double state[12], double eta[6]) { int i; (void)state; for (i = 0; i < 6; ++i) eta[i] = 0; }
+void rprs_pc_last_eta(double eta[6]) { int i; for (i = 0; i < 6; ++i) eta[i] = 0; }
 int rprs_pc_n_state(void) { return 12; }
 int rprs_pc_sz_w(void) { return SZ_W; }
 """

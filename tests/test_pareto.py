@@ -113,7 +113,10 @@ def test_a_front_is_certified_nondominated_and_reproducible(front):
     assert len(front.front) >= 5 and all(p.certified for p in front.front)
     F = np.array([[p.objectives["size"], p.objectives["torque"]] for p in front.front])
     assert len(nondominated(F)) == len(F)
-    again = pareto(PathTask(SHORT), ("size", "torque"), seed=3, pop=16, generations=25)
+    from rprs.util.parallel import PoolExecutor
+
+    with PoolExecutor(2) as pool:  # the population and the exact fronts cut over a pool: the same front, bit for bit
+        again = pareto(PathTask(SHORT), ("size", "torque"), seed=3, pop=16, generations=25, executor=pool)
     assert [p.as_dict() for p in again.front] == [p.as_dict() for p in front.front]
     for p in front.front:  # the reported torque is the exact peak over every 1 ms sample
         assert p.objectives["torque"] == pytest.approx(

@@ -31,6 +31,8 @@ exit_on_interrupt_hook()
 from . import _common as c  # noqa: E402
 
 COMMANDS = ("ik", "fk", "reach", "model", "effort", "optimize", "simulate", "export", "export-controller", "retime")
+# Other spellings a command answers to (shown in its help): alias -> the command.
+ALIASES = {"optimise": "optimize"}
 
 
 def build_parser():
@@ -45,9 +47,10 @@ def build_parser():
     sub = parser.add_subparsers(dest="command", required=True, parser_class=c.Parser, metavar="COMMAND")
     for module in (kinematics, dynamics, optimize, simulate, export, controller, retime):
         module.add(_RobotFirst(sub))
-    for p in sub.choices.values():
+    for p in {id(p): p for p in sub.choices.values()}.values():  # an alias is the same parser again
         p.add_argument("--json", action="store_true", help="print one strict JSON object, SI units (m, rad)")
         p.add_argument("--debug", action="store_true", help="on an internal error, print the whole traceback")
+    c.plain_help(parser)
     return parser
 
 
@@ -57,8 +60,9 @@ class _RobotFirst:
     def __init__(self, sub):
         self.sub = sub
 
-    def add_parser(self, *args, **kwargs):
-        p = self.sub.add_parser(*args, **kwargs)
+    def add_parser(self, name, **kwargs):
+        aliases = [a for a, command in ALIASES.items() if command == name]
+        p = self.sub.add_parser(name, aliases=aliases, **kwargs)
         c.add_robot(p)
         return p
 
@@ -74,6 +78,7 @@ def main(argv=None) -> int:
         args = _parse(parser, argv)
         if args is None:  # --help or --version with --json: the object is ready
             return _finish(argv, c.OK)
+        args.command = ALIASES.get(args.command, args.command)  # messages name the command, however spelt
         code = args.run(args)
         if interrupted():
             raise KeyboardInterrupt
@@ -88,6 +93,11 @@ def main(argv=None) -> int:
         from rprs.util.parallel import SchedulerError
 
         if is_interrupt(e):
+            # CPython remembers a KeyboardInterrupt that passed through exec() of a string anywhere (its
+            # "unhandled" flag, set even when the interrupt is then caught), and `python -m` then ends
+            # by SIGINT, whatever code main returns. A string exec that ends normally clears the flag,
+            # so that the exit code is ours: 130.
+            exec("pass")  # noqa: S102 - a constant: nothing is run but the reset
             return _failed(argv, c.INTERRUPTED, f"\n{name}: interrupted; nothing half-written was left")
         if isinstance(e, (c.UsageError, SchedulerError, RefusedTarget)):
             return _failed(argv, c.USAGE, f"{name}: error: {e}")
@@ -155,7 +165,7 @@ def _failed(argv, code: int, line: str, said: bool = False) -> int:
 
 
 def _command(argv) -> str:
-    return next((a for a in argv if a in COMMANDS), "")
+    return next((ALIASES.get(a, a) for a in argv if a in COMMANDS or a in ALIASES), "")
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 
 OK, CANNOT, USAGE, INTERNAL, INTERRUPTED = 0, 1, 2, 3, 130
@@ -26,6 +27,35 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message):
         raise UsageError(f"{message} (see {self.prog} --help)")
+
+
+_LITERAL = re.compile(r"``(.+?)``")
+
+
+def plain(text):
+    """Text as a terminal shows it: reST's ``literal`` (the docstrings' markup) as plain literal."""
+    return _LITERAL.sub(r"\1", text) if isinstance(text, str) else text
+
+
+def plain_help(parser: argparse.ArgumentParser) -> None:
+    """Every help text of ``parser`` and of its subcommands (descriptions, epilogs, arguments) through ``plain``:
+    the top-level description is the package's docstring, written for the API reference."""
+    seen: set[int] = set()
+
+    def walk(p) -> None:
+        if id(p) in seen:
+            return
+        seen.add(id(p))
+        p.description, p.epilog = plain(p.description), plain(p.epilog)
+        for action in p._actions:
+            action.help = plain(action.help)
+            if isinstance(action, argparse._SubParsersAction):
+                for choice in action._choices_actions:
+                    choice.help = plain(choice.help)
+                for sub in action.choices.values():
+                    walk(sub)
+
+    walk(parser)
 
 
 def protect_negative_numbers(argv: list[str]) -> list[str]:

@@ -1,10 +1,13 @@
-"""rprs export-controller: CTC, PCWO or PC as standalone C for the robot (and the proof that it is the same law)."""
+"""rprs export-controller: a control law (CTC, PCWO, PC or a user's own) as standalone C for the robot.
+
+With the proof that it is the same law: a recorded run of the compiled law, which the example replays."""
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
 from . import _common as c
+from .laws import add_controller, control_law, law_name
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -22,9 +25,7 @@ def add(sub) -> None:
         "rprs_<controller>.json. 'rprs simulate --controller-lib DIR' runs it in place "
         "of the built-in law.",
     )
-    p.add_argument(
-        "--controller", choices=["ctc", "pcwo", "pc"], default="pc", help="the law to export (default pc, the paper's)"
-    )
+    add_controller(p, default="pc")
     p.add_argument(
         "--out",
         metavar="DIR",
@@ -72,10 +73,18 @@ def add(sub) -> None:
     p.set_defaults(run=run)
 
 
-def gains(args):
-    """The Gains of --gains / --kp --kd for the chosen controller; gains of another controller are refused."""
+def gains(args, law):
+    """The Gains of --gains / --kp --kd for the chosen controller; gains of another controller are refused.
+
+    A user's ControlLaw takes --param instead (None here: the law carries its values)."""
     from rprs.control.laws import Gains
 
+    if not isinstance(law, str):
+        if args.gains is not None or args.kp is not None or args.kd is not None:
+            raise c.UsageError(
+                f"--gains, --kp and --kd are the paper's laws' gains; {law.name} takes --param NAME=VALUE"
+            )
+        return None
     if args.controller == "ctc":
         if args.gains is not None:
             raise c.UsageError("--gains K LAM GAMMA are the gains of pcwo and pc; CTC takes --kp KP --kd KD")
@@ -139,7 +148,9 @@ def run(args) -> int:
     from rprs.control.recording import RecordError
     from rprs.dynamics.pose import ReachError
 
-    g = gains(args)
+    law = control_law(args)
+    name = law_name(law)
+    g = gains(args, law)
     if not 1e-6 <= args.ts <= 0.1:
         raise c.UsageError(f"--ts {args.ts:g} s: the control period must be within [1e-6, 0.1] s")
     c.usage(check_steps, args.steps)
@@ -148,7 +159,7 @@ def run(args) -> int:
         given = getattr(args, "design", None)
         where = Path(given) if given is not None and Path(given).suffix == ".json" else None
         stem = where.with_suffix("") if where is not None else Path(str(given or c.default_design(c.robot(args))))
-        args.out = str(stem.parent / f"{stem.name}-{args.controller}")
+        args.out = str(stem.parent / f"{stem.name}-{name}")
     out = Path(args.out)
     first = _first_missing(out)
     design = c.design_label(args)
@@ -158,7 +169,7 @@ def run(args) -> int:
         c.usage(check_export_dir, args.out)
         done = export_controller(
             args.out,
-            args.controller,
+            law,
             geom,
             estimate_scale=args.estimate_scale,
             inertia=c.inertia(args),
@@ -198,12 +209,12 @@ def run(args) -> int:
         "rprs_version": m["rprs_version"],
         "casadi_version": m["casadi_version"],
     }
-    gains_text = ", ".join(f"{k} = {v:g}" for k, v in m["gains"].items())
+    gains_text = ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}" for k, v in m["gains"].items())
     text = "\n".join(
         [
-            f"wrote the {args.controller.upper()} law of design {m['design']} to {done.out}: {', '.join(done.files)}",
+            f"wrote the {name.upper()} law of design {m['design']} to {done.out}: {', '.join(done.files)}",
             f"{gains_text}; estimate scale {m['estimate_scale']:g}; Ts = {m['Ts']:g} s; {f['total']} floating-point "
-            f"operations a step ({f['div']} divisions, {f['sqrt']} square roots, {f['libm']} libm calls: sin, cos)",
+            f"operations a step ({f['div']} divisions, {f['sqrt']} square roots, {f['libm']} calls of libm)",
             f"build and run: make -C {done.out} && (cd {done.out} && ./example -q)",
         ]
     )

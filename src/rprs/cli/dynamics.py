@@ -91,7 +91,8 @@ def model(args) -> int:
             reasons={"violations": "the IK is undefined there"},
         )
     m = build(geom, args.formulation, compiled=args.compiled)
-    p = m.p(c.inertia(args).with_payload(c.payload_kg(args)))
+    bodies = c.inertia(args)
+    p = m.p(bodies.with_payload(c.payload_kg(args)))
     out = {
         "q": np.asarray(m.ik(mu)).ravel(),
         "J": np.asarray(m.jacobian(mu)),
@@ -103,8 +104,30 @@ def model(args) -> int:
     out["rho_static"] = np.asarray(m.joint_efforts(mu, out["g"])).ravel()
     with np.printoptions(precision=6, suppress=True, linewidth=120):
         text = "\n".join(f"{k}:\n{v}" for k, v in out.items())
-    c.emit(args, out, text)
+    platform = platform_inertia(rob, bodies)
+    text = f"SI units (m, rad, kg, N, N m), as with --json\n{text}\nplatform inertia: {platform['note']}"
+    c.emit(args, {**out, "platform_inertia": platform}, text)
     return c.OK
+
+
+def platform_inertia(rob, bodies) -> dict:
+    """What ``rprs model`` states about the design's platform inertia: its diagonal, whether a rigid body could
+    have it, and what the toolkit does with it (Table 2's breaks the triangle inequality; docs/model.md)."""
+    diag = [bodies.I_px, bodies.I_py, bodies.I_pz]
+    shown = f"diag({', '.join(f'{v:g}' for v in diag)}) kg m^2"
+    whose = f"the {rob.title}'s default" if bodies.is_default_platform else "the design's own"
+    if bodies.is_rigid_body_platform:
+        note = f"{shown} ({whose}) is a rigid body's: each principal moment is at most the sum of the other two"
+    else:
+        big = max(range(3), key=lambda i: diag[i] - (sum(diag) - diag[i]))
+        rest = " + ".join(f"{diag[i]:g}" for i in range(3) if i != big)
+        note = (
+            f"{shown} ({whose}) breaks the rigid-body triangle inequality ({diag[big]:g} > {rest}): no real body "
+            "has it. The Lagrangian model does not need one and keeps these values; MuJoCo's compiler rejects "
+            "them, so its plant gets them written after compilation, and rprs export writes the nearest inertia "
+            "MuJoCo accepts (see the model page of the docs)"
+        )
+    return {"diag_kg_m2": diag, "rigid_body": bodies.is_rigid_body_platform, "note": note}
 
 
 def effort_names(rob) -> tuple[str, ...]:
@@ -112,26 +135,10 @@ def effort_names(rob) -> tuple[str, ...]:
     return tuple(j.column for j in rob.joints)
 
 
-def _first_unreachable(samples, geom, limits):
-    """(index, message) of the first sample that breaks a reach limit, or None."""
-    import numpy as np
-
-    from rprs.dynamics.robot import robot_of
-
-    rob = robot_of(geom)
-    w = rob.worst_margin(rob.margins(samples.mu, geom, limits))
-    bad = np.logical_or.reduce([v < 0 for v in w.values()])
-    if not bad.any():
-        return None
-    k = int(np.argmax(bad))
-    report = rob.check_pose(samples.mu[k], geom, limits)
-    return k, "; ".join(str(v) for v in report.violations)
-
-
 def effort(args) -> int:
     import numpy as np
 
-    from rprs.dynamics.effort import TS, Efforts, check_pose_table, efforts, path_chunks, pose_chunks
+    from rprs.dynamics.effort import TS, Efforts, check_pose_table, efforts, first_unreachable, path_chunks, pose_chunks
     from rprs.dynamics.params import Friction
 
     rob, geom, lim = c.robot(args), c.geometry(args), c.limits(args)
@@ -154,9 +161,10 @@ def effort(args) -> int:
     parts: list[Efforts] = []
     counts: list[int] = []
     for piece in pieces:  # every sample of the task is checked for reach, then its efforts taken
-        bad = _first_unreachable(piece, geom, lim)
+        bad = first_unreachable(piece, geom, lim)
         if bad is not None:
-            k, why = bad
+            k, report = bad
+            why = "; ".join(str(v) for v in report.violations)
             mu = piece.mu[k]
             xyz, abc = (", ".join(f"{v:g}" for v in part) for part in (mu[:3], mu[3:] / c.DEG))
             pose = f"P = ({xyz}) m, angles ({abc}) deg"

@@ -396,14 +396,23 @@ def _fk_track(args, rob, geom, mode) -> int:
     return c.CANNOT
 
 
+# A dimensionless margin (s - s_min) below this says only how near the search came to a pole of s, where
+# det J grows without bound and s changes sign through infinity: its value, and the pose where the search
+# stopped, change with rounding and the library versions. The text shows the bound; --json keeps both.
+POLE_MARGIN = -1000.0
+
+
 def report_lines(report, robot) -> list[str]:
     """The worst margin per limit, where it occurs, and the crossings: the text of reach and optimize."""
     units = robot.limit_units
     lines = [f"feasible: {str(report.feasible).lower()}"]
     for name, w in report.worst.items():
         unit = units.get(name, "")
+        pole = not unit and w.margin < POLE_MARGIN
         if not math.isfinite(w.margin):
             shown = "undefined"
+        elif pole:
+            shown = f"< {POLE_MARGIN:g}"
         elif unit == "rad":
             shown = f"{math.degrees(w.margin):.4g} deg"
         else:
@@ -416,9 +425,12 @@ def report_lines(report, robot) -> list[str]:
         angles = f" angles ({c.fmt_deg(w.pose[3:])}) deg" if turned else ""
         how = getattr(report, "method", {}).get(name)  # "exact" (closed form) or "sampled" (scan, refined)
         how = f" ({how})" if how else ""
-        lines.append(
-            f"  {name:12s} worst margin {shown:>14s} at{when} P = ({c.fmt_len(w.pose[:3])}) m{angles}{leg}{flag}{how}"
+        where = (
+            " near a pole of s, where det J is unbounded (--json has the pose found)"
+            if pole
+            else f" at{when} P = ({c.fmt_len(w.pose[:3])}) m{angles}"
         )
+        lines.append(f"  {name:12s} worst margin {shown:>14s}{where}{leg}{flag}{how}")
     if report.crossings:
         shown = ", ".join(f"{t:.3f}" for t in report.crossings[:12]) + (" ..." if len(report.crossings) > 12 else "")
         lines.append(f"  forward-singularity crossings: {len(report.crossings)}, at t = {shown} s")

@@ -279,12 +279,15 @@ def _write_checked(args, res, geom, meets: bool, payload: dict, lines: list):
 
 def _write_figure(args, res, plot, meets: bool, payload: dict, lines: list) -> int | None:
     """The figure at ``plot`` (beside it under the incomplete name when the timing is not a result)."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # the command line draws into a file, never onto a screen
     import matplotlib.pyplot as plt
 
     from rprs.util.files import incomplete_name, staged
 
     target = plot if meets else incomplete_name(plot)
-    fig = res.figure()
+    fig = res.plot()
     try:
         with staged(target) as tmp:
             fig.savefig(tmp, dpi=120, format=plot.suffix.lower().lstrip("."))

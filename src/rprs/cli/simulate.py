@@ -1,4 +1,4 @@
-"""rprs simulate: one closed-loop run of CTC, PCWO or PC on a path or a trajectory file."""
+"""rprs simulate: one closed-loop run of a control law (CTC, PCWO, PC or a user's own) on a path or a trajectory."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ from collections.abc import Callable
 from typing import Any
 
 from . import _common as c
+from .laws import add_controller, control_law, law_name
 
 
 def add(sub) -> None:
@@ -21,7 +22,7 @@ def add(sub) -> None:
         "certificate) a warning says so on stderr, and --strict makes that exit 1 before the run.",
     )
     c.add_path(p, required=True)
-    p.add_argument("--controller", choices=["ctc", "pcwo", "pc"], required=True)
+    add_controller(p, required=True)
     p.add_argument(
         "--duration",
         type=c.positive,
@@ -75,6 +76,8 @@ def run(args) -> int:
 
     rob = c.robot(args)
     geom = c.geometry(args)
+    law = control_law(args, args.controller_lib)
+    name = law_name(law)
     path = c.reference_path(args)
     duration = path.duration if args.duration is None else args.duration
     if duration < 1e-3:
@@ -89,7 +92,7 @@ def run(args) -> int:
     out = None
     if args.out is not None:
         c.check_out_dir(args.out)
-        out = Path(args.out) / f"{path.name}_{args.controller}.csv"
+        out = Path(args.out) / f"{path.name}_{name}.csv"
     elif stream:
         raise c.UsageError(
             f"a run of {duration:g} s needs {n * BYTES_PER_STEP / 2**30:.1f} GiB in memory, more than "
@@ -108,11 +111,9 @@ def run(args) -> int:
         from rprs.control.exported import load_law
         from rprs.control.isolated import LawCrashed, simulate_isolated
 
-        if args.plant != "casadi":
-            raise c.UsageError("--controller-lib runs on the task-space plant only (--plant casadi)")
         # The estimate is baked into the library: refuse one that differs from --estimate-scale.
         p_hat = c.inertia(args).scaled(args.estimate_scale).vector()
-        lib = c.usage(load_law, args.controller_lib, args.controller, geom, p_hat=p_hat)
+        lib = c.usage(load_law, args.controller_lib, name, geom, p_hat=p_hat)
         # Its C runs in a child process: a law that crashes ends in one line and exit 3, not in a signal.
         run_sim, crashed = simulate_isolated, (LawCrashed,)
     dist = Disturbances.off() if args.no_noise else Disturbances()
@@ -130,7 +131,7 @@ def run(args) -> int:
     if lib is not None:
         kwargs["law"] = lib
     try:
-        res = run_sim(path, args.controller, geom, **kwargs)
+        res = run_sim(path, law, geom, **kwargs)
     except ModelError as e:  # bodies that MuJoCo refuses: the design file is at fault
         raise c.UsageError(str(e)) from None
     except ReachError as e:
@@ -155,7 +156,7 @@ def run(args) -> int:
 
         # The library's gains are its own (simulate has no gain flags): say so when they are not Table 3's.
         theirs = lib.manifest["gains"]
-        if theirs != {k: getattr(Gains(), k) for k in theirs}:
+        if name in ("ctc", "pcwo", "pc") and theirs != {k: getattr(Gains(), k) for k in theirs}:
             lib_note = (
                 f"the exported law's gains ({', '.join(f'{k} = {v:g}' for k, v in theirs.items())}) are not "
                 "Table 3's, which the built-in law uses: this run is not the built-in run"
@@ -177,7 +178,7 @@ def run(args) -> int:
         except OSError as e:
             summary["csv_error"] = f"could not write {out}: {e.strerror or e}"
             status = c.INTERNAL
-    crossings = ", ".join(f"{t:.2f}" for t in res.singular_crossings) or "none"
+    crossings = ", ".join(f"{t:.2f}" for t in res.singular_crossings)
     peak = " ".join(f"{v:.3g}" for v in res.peak_rho)
     units = _units_text(rob)
     k, f = res.kappa_rms_mm, res.phi_rms_deg
@@ -185,7 +186,7 @@ def run(args) -> int:
         f"{res.controller.upper()} on the {res.path} ({res.plant}): "
         + ("kappa_rms = n/a" if k is None else f"kappa_rms = {k:.4f} mm, phi_rms = {f:.4f} deg"),
         f"{res.steps} steps in {res.seconds:.2f} s; " + ("completed" if res.completed else str(res.stop)),
-        f"forward-singularity crossings at t = {crossings} s",
+        f"forward-singularity crossings at t = {crossings} s" if crossings else "forward-singularity crossings: none",
         f"peak |rho| per joint ({units}): {peak}",
     ]
     if "max_constraint_violation_m" in summary:
