@@ -25,7 +25,8 @@
 # 6. the same run on MuJoCo, an independent multibody plant, and the difference;
 # 7. a control law of your own, on both plants and exported to C.
 #
-# It runs top to bottom in about 30 s on a 2-core machine; on the very first run of the
+# It runs top to bottom in 27 s on a 2-core machine (the CI's, nothing else running:
+# `time python docs/make_tutorial.py` executes it); on the very first run of the
 # toolkit there, part of that is compiling the C libraries it caches. The test suite
 # executes it (`tests/test_docs.py`) and checks the numbers it prints, so what you read
 # here is what the code does today. Get it as a notebook, [tutorial.ipynb](tutorial.ipynb),
@@ -159,7 +160,8 @@ for limit, worst in w1.report.worst.items():
 
 # %% [markdown]
 # The smallest robot sits on its limits: the elevation, stroke and singularity margins
-# are zero to 1e-10 at the box's top centre and bottom corners, and r is 8 % above the
+# are zero to 1e-10, the elevation at the box's top centre, the stroke at a bottom corner
+# and the singularity on a vertical edge of the box, and r is 8 % above the
 # bound a√2 that the singular circle sets. (Units of a margin: rad for elevation, m for
 # clearance and stroke, none for s.)
 
