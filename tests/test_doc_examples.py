@@ -394,7 +394,7 @@ def run_example(example: Example, cwd: Path) -> str | None:
     return None
 
 
-@pytest.mark.parametrize("block", _params())
+@pytest.mark.parametrize("block", list(_params()))
 def test_example(block: Block, workdirs) -> None:
     doc = block.document
     cwd = workdirs(doc)
