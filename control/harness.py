@@ -27,7 +27,7 @@ from rprs.util.runtime import interrupted
 
 from . import stop as rule
 from .disturbances import Disturbances, Noise
-from .laws import NAME, TS, ControlLaw, law_named
+from .laws import NAME, TS, ControlLaw, check_period, law_named
 from .plants import LOOPS, PLANT_TYPES, LawInputs, PlantOptions, plant_type
 from .results import GuardStop, RunStats, SimulationResult, table_columns
 from .stop import RHO_LIMIT
@@ -249,8 +249,7 @@ def _checked_steps(path, controller, duration, Ts, mujoco_loop, law, streamed) -
     """The run's number of control steps, after the checks that need no model (ValueError if one fails)."""
     if mujoco_loop not in LOOPS:
         raise ValueError(f"mujoco_loop must be one of {', '.join(LOOPS)}, got {mujoco_loop!r}")
-    if not (math.isfinite(Ts) and 1e-6 <= Ts <= 0.1):
-        raise ValueError(f"Ts must be a control period within [1 us, 100 ms], got {Ts}")
+    check_period(Ts)
     duration = path.duration if duration is None else duration
     if not (math.isfinite(duration) and duration >= Ts):
         raise ValueError(f"duration must be at least one control period ({Ts:g} s), got {duration}")

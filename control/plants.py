@@ -328,7 +328,6 @@ class CasadiPlant:
         if external is not None:
             self.chunk = CHUNK
             self._n_state = 0
-            self._step = plant_step(law.Ts, None, geom.layout, compiled, robot)
             self._geo, self._p, self._fr = (
                 np.ascontiguousarray(v, dtype=float) for v in (law.geo, inertia.vector(), friction.vector())
             )
@@ -340,6 +339,8 @@ class CasadiPlant:
                 codegen.notice(("plant loop", loop), f"{loop}; the exported law is stepped from Python (slower)")
             self._c_loop = loop if callable(loop) else None
             self.external_loop = "python" if self._c_loop is None else "c"  # how the external law runs
+            if self._c_loop is None:  # the loop in C has its own plant step compiled in
+                self._step = plant_step(law.Ts, None, geom.layout, compiled, robot)
             return
         control = law.controller if law.controller is not None else PC
         self._n_state = control.n_state
