@@ -59,6 +59,7 @@ nav:
   - Tutorial: tutorial.md
   - Command line: cli.md
   - Running on a cluster: cluster.md
+  - Timings: timings.md
   - API:
       - rprs.dynamics: dynamics.md
       - rprs.design: design.md

@@ -28,6 +28,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench import record
+from bench import verdict as said
+
 
 def _process(args, repeat):
     """(best wall seconds, stdout of the last run) of `python -m rprs.cli ARGS`."""
@@ -122,26 +125,38 @@ def main():
             wall, out = _process([str(a) for a in argv], args.repeat)
             # simulate reports its loop's own time, measured inside that process; the others' cores run here.
             core = json.loads(out)["seconds"] if name == "simulate" else _best(cores[name], args.repeat)
-            verdict = ""
+            verdict, goal, met = "", "", None
             if name == "simulate":
                 target = 1.5 * core + floor
-                verdict = f"<= 1.5 x loop + import = {target:.2f} s: {'met' if wall <= target else 'NOT met'}"
+                goal, met = f"<= 1.5 x loop + import = {target:.2f} s", wall <= target
+                verdict = f"{goal}: {said(met)}"
             elif name == "optimize":
-                verdict = "<= 5 s: " + ("met" if wall <= 5 else "NOT met")
+                goal, met = "<= 5 s", wall <= 5
+                verdict = f"{goal}: {said(met)}"
             elif name == "fk":
                 us = core / len(Q) * 1e6
-                verdict = f"fk_track {us:.1f} us a sample of {len(Q)} <= 20 us: {'met' if us <= 20 else 'NOT met'}"
+                verdict = f"fk_track {us:.1f} us a sample of {len(Q)} <= 20 us: {said(us <= 20)}"
+                record(
+                    f"fk_track, a {len(Q)}-sample joint log", f"{us:.1f} us a sample", target="<= 20 us", met=us <= 20
+                )
             elif name == "fk-out":
                 start, _ = _process(
                     [str(a) if a != tmp / "log.csv" else str(tmp / "log2.csv") for a in argv], args.repeat
                 )
                 target = 1.5 * core + start
+                goal, met = f"<= 1.5 x fk_track + start-up = {target:.2f} s", wall <= target
                 verdict = (
                     f"<= 1.5 x fk_track + start-up ({start:.2f} s, a 2-row log) = {target:.2f} s: "
-                    f"{'met' if wall <= target else 'NOT met'}; read, write and the rest "
-                    f"{max(wall - start - core, 0.0):.2f} s"
+                    f"{said(met)}; read, write and the rest {max(wall - start - core, 0.0):.2f} s"
                 )
             print(f"  {name:18s} {wall:8.2f}s {core:8.3f}s {wall / core:6.1f}x  {verdict}")
+            record(
+                f"`rprs {name}` as a whole process (bench.cli's arguments)",
+                f"{wall:.2f} s",
+                baseline=f"its core in process {core:.3f} s ({wall / core:.1f}x); `import numpy, casadi` {floor:.2f} s",
+                target=goal,
+                met=met,
+            )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import best_of
+from bench import best_of, cpu_name, record
 
 # Cortex-M7 (FPv5, double precision) cycles per operation of the generated straight-line code, as an
 # estimate: (optimistic, pessimistic). Each CasADi statement loads its operands from the work array
@@ -45,16 +45,6 @@ from bench import best_of
 # square root are iterative in the FPU; sin and cos are newlib/libm software routines.
 M7 = {"add": (2, 6), "mul": (2, 6), "div": (16, 35), "sqrt": (16, 35), "libm": (100, 300), "other": (10, 50)}
 M7_MHZ = (480, 216)  # e.g. STM32H7 (480 MHz) and STM32F7 (216 MHz)
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def c_loop_ns(folder: Path, cc: str, repeat: int) -> float:
@@ -151,6 +141,12 @@ def main():
             f"{f['sqrt']:4d} {f['libm']:4d} {f['total'] * 1e3 / 1e6:16.2f} {f['total'] / ns * 1e3:12.0f} "
             f"{base / ns:12.2f}x"
         )
+    for c, ns, base, f in rows:
+        record(
+            f"the exported {c.upper()} law, a step in a tight C loop",
+            f"{ns:.0f} ns ({f['total']} FLOPs)",
+            baseline=f"CasADi's own generated code, mapped: {base / ns:.2f}x the time",
+        )
     print(
         "vs CasADi map: the same law compiled by the toolkit's usual codegen (rprs.dynamics.codegen, -O2) and "
         "evaluated over the same steps in one mapped call; ns per step of that / of the C loop"
@@ -198,6 +194,13 @@ def in_the_loop(geom, design: str, path_name: str, python: bool) -> None:
             tc, in_c = best_of(lambda: run(law=law), 2)
             diff = abs(in_c.kappa_rms_mm / builtin.kappa_rms_mm - 1)
             row = f"{plant:7s} {in_c.steps:7d} {tb:11.2f} {tc:9.2f} {tc / tb:5.2f}x {diff:15.2g}"
+            record(
+                f"the exported PC law in the {plant} plant's compiled loop, {path_name} {the_path.duration:g} s",
+                f"{tc:.2f} s, {tc / tb:.2f}x",
+                baseline=f"the built-in law in the same loop: {tb:.2f} s",
+                target="at most 2x",
+                met=tc / tb <= 2,
+            )
             if python:
                 tp, _ = best_of(lambda: run(law=law.stepped(), mujoco_loop="python"), 1)
                 row += f" {tp:17.2f}"

@@ -15,6 +15,8 @@ import time
 
 import numpy as np
 
+from bench import record
+
 
 def per_call(f, n):
     from rprs.dynamics.params import DESIGNS, TABLE2, Friction
@@ -64,6 +66,11 @@ def main():
         f"{'SX instr':>9s} {'compile cold':>13s} {'from cache':>11s}"
     )
     for form, c, v, t_cold, t_warm, n in rows:
+        record(
+            f"forward dynamics, {form}, compiled",
+            f"{c * 1e6:.2f} us a call",
+            baseline=f"CasADi's VM {v * 1e6:.2f} us ({v / c:.1f}x); compile {t_cold:.1f} s, {t_warm:.2f} s cached",
+        )
         print(
             f"{form:14s} {c * 1e6:9.2f} us {v * 1e6:9.2f} us {v / c:8.1f}x {base / c:8.1f}x {n:9d} "
             f"{t_cold:11.1f} s {t_warm:9.2f} s"

@@ -22,7 +22,7 @@ import argparse
 
 import numpy as np
 
-from bench import best_of
+from bench import best_of, record
 from tests.fk_reference import reference_fk_all  # the former scalar search, the baseline
 
 
@@ -46,6 +46,13 @@ def bench_track(name, geom, path, seconds, baseline_samples, repeat, smooth=True
         f"target 20 us: {'met' if us <= 20 else 'MISSED'}, {20 / us:.1f}x margin"
         if smooth
         else "the 20 us target is for smooth logs; this one is followed sample by sample near s = 0"
+    )
+    record(
+        f"fk_track, {name}",
+        f"{us:.2f} us a sample",
+        baseline=f"fk a sample: {us_base:.1f} us ({us_base / us:.0f}x)",
+        target="<= 20 us" if smooth else "",
+        met=us <= 20 if smooth else None,
     )
     print(
         f"  {name:34s} {len(Q):7d} samples {us:8.2f} us/sample  (fk per sample {us_base:8.1f} us: "
@@ -91,6 +98,13 @@ def bench_files(geom, path, seconds, repeat):
         f"the former writer {t_repr:.3f} s ({t_repr / t_write:.1f}x), pandas to_csv {t_pandas:.3f} s "
         f"({t_pandas / t_write:.1f}x)"
     )
+    record(
+        f"fk --out: the {len(Q)}-sample log read and its poses written",
+        f"{files:.3f} s",
+        baseline=f"fk_track: {t_track:.3f} s ({files / t_track:.2f}x)",
+        target="<= 0.5x fk_track",
+        met=files <= 0.5 * t_track,
+    )
     print(
         f"  read + write {files:.3f} s against fk_track {t_track:.3f} s: {files / t_track:.2f} x; "
         f"target <= 0.5 x: {'met' if files <= 0.5 * t_track else 'MISSED'}"
@@ -116,6 +130,13 @@ def bench_fk_all(designs, n_poses, n_old, repeat, seed):
         t_new = float(np.median([t for t, _ in new])) * 1e3
         t_old = float(np.median([t for t, _ in old])) * 1e3
         modes = np.mean([len(s) for _, s in new])
+        record(
+            f"fk_all, every assembly mode, {name}",
+            f"{t_new:.2f} ms a pose",
+            baseline=f"the scalar search: {t_old:.1f} ms ({t_old / t_new:.0f}x)",
+            target="<= 2 ms",
+            met=t_new <= 2,
+        )
         print(
             f"  {name:10s} {n_poses:3d} poses, {modes:.1f} modes each: {t_new:6.2f} ms/pose (median)  "
             f"(scalar search {t_old:6.1f} ms on {n_old}: {t_old / t_new:5.1f}x; target 2 ms: "

@@ -19,6 +19,8 @@ import warnings
 
 import numpy as np
 
+from bench import record
+
 TARGET = 2.0  # the C loop's time a period over bare mj_step's
 
 
@@ -154,6 +156,13 @@ def main(argv=None):
     for name, sec, what in rows:
         print(f"  {name:26s} {sec * 1e6:7.2f} us a period  {sec / base:5.2f}x the baseline  ({what})")
     ratio = best["c"] / base
+    record(
+        f"a MuJoCo control period, C loop, {args.controller.upper()} on the {args.path}",
+        f"{best['c'] * 1e6:.1f} us ({ratio:.2f}x)",
+        baseline=f"bare mj_step in C: {base * 1e6:.1f} us; the Python loop {best['python'] * 1e6:.1f} us",
+        target=f"<= {TARGET:g}x",
+        met=ratio <= TARGET,
+    )
     print(
         f"  C loop / bare mj_step = {ratio:.2f}x against the target of {TARGET:g}x: "
         f"{'met' if ratio <= TARGET else 'NOT met'}; {best['python'] / best['c']:.2f}x faster than the "

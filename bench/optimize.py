@@ -14,6 +14,8 @@ import argparse
 import math
 import time
 
+from bench import record
+
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -58,6 +60,13 @@ def main():
         if "full grid" in runs:
             full_t, full = runs["full grid"]
             rel = (fast.objective - full.objective) / full.objective
+            record(
+                f"GA sizing of {name} on its active set",
+                f"{fast_t:.2f} s" + (f" ({full_t / fast_t:.0f}x)"),
+                baseline=f"the full 11^3 grid: {full_t:.1f} s; optimum {100 * rel:+.4f} % of its",
+                target="within 0.05 % of its optimum" + (", <= 5 s" if name == "W1" else ""),
+                met=abs(rel) <= 5e-4 and (fast_t <= 5 or name != "W1"),
+            )
             parts.append(
                 f"{full_t / fast_t:.1f}x faster, objective {100 * rel:+.4f} % against the full grid "
                 f"(target within 0.05 %: {'met' if abs(rel) <= 5e-4 else 'NOT met'})"

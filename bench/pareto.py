@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from bench import record
+
 
 def _pymoo():
     try:
@@ -196,6 +198,22 @@ def main():
         f"{t_ours / (t_pymoo + t_cert_pymoo):.2f} (pymoo's front certified too)"
     )
     print("ours is " + ("at least as good" if hv_ours >= hv_pymoo else "WORSE") + " in hypervolume")
+    what = f"the certified {'-'.join(names)} front of the {label}"
+    record(
+        f"{what}: hypervolume at equal evaluations ({ours.evaluations})",
+        f"{ratio:.4f} of pymoo's",
+        baseline=f"pymoo's NSGA-II, its front certified: {len(F_pymoo)} of {len(X_pymoo)} designs",
+        target=">= 1",
+        met=hv_ours >= hv_pymoo,
+    )
+    front_in_a_minute = args.path == "polygon" and names == ("size", "torque")  # issue 26's target
+    record(
+        f"{what}: the search, certified",
+        f"{t_ours:.1f} s on {args.workers or os.cpu_count() or 1} processes",
+        baseline=f"pymoo {t_pymoo:.1f} s, {t_pymoo + t_cert_pymoo:.1f} s with its front certified",
+        target="<= 60 s" if front_in_a_minute else "",
+        met=t_ours <= 60 if front_in_a_minute else None,
+    )
 
 
 if __name__ == "__main__":

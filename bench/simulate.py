@@ -19,6 +19,8 @@ import warnings
 
 import numpy as np
 
+from bench import record
+
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -67,6 +69,15 @@ def main():
             f"references, noise, guard and metrics (s and rho come out of the loop), {walls[mode]:.2f} s; "
             f"target under 1 s: {'met' if sec < 1 else 'NOT met'}"
         )
+    for mode, sec in timings.items():
+        record(
+            f"the closed loop, PC on the circle, {mode}, 100 s at 1 kHz",
+            f"{sec:.2f} s ({sec / 1e5 * 1e6:.1f} us a step)",
+            baseline=f"a Python loop over the compiled step: {naive:.1f} s ({naive / sec:.0f}x)",
+            target="< 1 s on one core",
+            met=sec < 1,
+        )
+    record(f"100 s PC runs on {workers} processes", f"{1 / per_run_all:.2f} runs a second")
     print(
         f"  baseline       {naive:6.2f} s per 100 s (Python loop over the compiled step, "
         f"{args.baseline_steps} steps, scaled)"

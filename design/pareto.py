@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from rprs.dynamics.robot import get
-from rprs.util.figures import legend, once
+from rprs.util.figures import legend, once, with_unit
 from rprs.util.parallel import workers_of
 
 from .ga import NSGA2, PENALTY, Draws, MaxGenerations, check_seed, minimize, nondominated
@@ -143,8 +143,18 @@ class ParetoResult(DesignResult):
         for k, (name, obj) in enumerate(marks):
             if a in obj and b in obj and all(math.isfinite(obj[n]) for n in (a, b)):
                 ax.plot(obj[a], obj[b], "s", ms=8, color=f"C{k + 1}", label=name)
-        ax.set_xlabel(f"{a} ({UNITS[a] or 's'})")
-        ax.set_ylabel(f"{b} ({UNITS[b] or 's'})")
+        names = {  # what each objective is; the margin is the least s over the task, a pure number (not seconds)
+            "size": "size " + " + ".join(v.name for v in get(self.robot).variables),
+            "torque": "peak torque",
+            "force": "peak force",
+            "margin": "margin, the least s",
+        }
+
+        def label_of(n):
+            return with_unit(names.get(n, n), UNITS[n] or "1")
+
+        ax.set_xlabel(label_of(a))
+        ax.set_ylabel(label_of(b))
         if b in ("torque", "force") and ys and max(ys) / max(min(ys), 1e-12) > 50:
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
@@ -304,8 +314,9 @@ def pareto(
             break
         idx = np.flatnonzero(ok)[nondominated(Fp[ok])]
         rows = problem.designs(Xp)
-        for i in idx:  # each design with its certificate (its task variables from the whole task, where sized)
-            rows[i], report_of[i] = certified(problem, task, rows[i])
+        # each design with its certificate (its task variables from the whole task, where sized)
+        for i, (row, rep) in zip(idx, _fan_out(problem, executor, _certified, [task] * len(idx), rows[idx])):
+            rows[i], report_of[i] = row, rep
         grew = terms.refine(rows[idx], rtol=PEAK_RTOL)  # its figures are taken exactly below
         broken_any = False
         for i in idx:
@@ -414,24 +425,55 @@ def _polished(points, problem, terms, names, limits, task, known, executor=None)
     if not points or "size" not in names:
         return points
 
-    def polished(x, **kw):
-        """The full row of the design polished from the full row x (polish works on the searched variables)."""
-        return problem.designs(polish(problem, x[problem.searched], **kw)[None])[0]
-
+    # Each point with caps on its other objectives, and the end of the front: the smallest design on size
+    # alone, whatever its other objectives.
+    smallest = min(points, key=lambda p: p.objectives["size"])
+    starts = [(p.x, _caps_for(terms, p), POLISH_FTOL) for p in points] + [(smallest.x, None, 1e-14)]
+    done = _fan_out(problem, executor, _polished_one, [task] * len(starts), *zip(*starts))
     candidates = []
-    for p in points:
-        x = polished(p.x, caps=_caps_for(terms, p), ftol=POLISH_FTOL)
-        x, rep = certified(problem, task, x) if np.sum(x) < np.sum(p.x) - 1e-12 else (x, None)
+    for p, (x, rep) in zip(points, done):
         # The polished design replaces the point: no objective of it is worse (to rounding), size is better.
         candidates.append((x, rep) if rep is not None and rep.feasible else (p.x, p.report))
-    # And the end of the front: the smallest design on size alone, whatever its other objectives.
-    smallest = min(points, key=lambda p: p.objectives["size"])
-    x = polished(smallest.x)
-    if np.sum(x) < np.sum(smallest.x) - 1e-12:
-        x, rep = certified(problem, task, x)
-        if rep.feasible:
-            candidates.append((x, rep))
+    x, rep = done[-1]
+    if rep is not None and rep.feasible:
+        candidates.append((x, rep))
     return _exact_front(candidates, terms, names, limits, known, executor)
+
+
+def _certified(problem: SizingProblem, task, row) -> tuple:
+    return certified(problem, task, row)
+
+
+def _polished_one(problem: SizingProblem, task, x, caps, ftol) -> tuple:
+    """(row, certificate) of the design polished from the full row x (polish works on the searched
+    variables), certified when it is smaller than x; (row, None) when it is not."""
+    y = problem.designs(polish(problem, x[problem.searched], caps=caps, ftol=ftol)[None])[0]
+    return certified(problem, task, y) if np.sum(y) < np.sum(x) - 1e-12 else (y, None)
+
+
+def _counted(fn, problem: SizingProblem, items: list) -> tuple[list, int]:
+    """fn(problem, *item) for each item, and the evaluations they counted on problem (a worker's copy)."""
+    before = problem.evaluations
+    out = [fn(problem, *item) for item in items]
+    return out, problem.evaluations - before
+
+
+def _fan_out(problem: SizingProblem, executor, fn, *iterables) -> list:
+    """fn(problem, *item) for each item of the iterables, in order, over the executor's workers (one share of
+    the items each, every workers-th one); the evaluations the workers counted are added to problem's, so the
+    result and the count are those of a loop in this process. In this process when there is no executor,
+    and when the robot's task variables are sized from the task: a certificate then adds poses to the
+    problem, which the next one starts from."""
+    items = list(zip(*iterables))
+    n = 1 if executor is None or problem.task_sized else min(workers_of(executor), len(items))
+    if n <= 1:
+        return [fn(problem, *item) for item in items]
+    shares = list(executor.map(_counted, [fn] * n, [problem] * n, [items[k::n] for k in range(n)]))
+    problem.evaluations += sum(count for _, count in shares)
+    out: list = [None] * len(items)
+    for k, (results, _) in enumerate(shares):
+        out[k::n] = results
+    return out
 
 
 def _caps_for(terms: EffortTerms, point: FrontPoint) -> np.ndarray:

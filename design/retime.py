@@ -478,7 +478,7 @@ class RetimeResult:
         ax.set_ylabel("share of the bound used (%)")
         ax.set_ylim(0, 110)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, ncol=2 if len(names) > 6 else 1, loc="lower right")
+        ax.legend(fontsize=7, ncol=2 if len(names) > 12 else 1, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         T0 = self.original_duration
         was = "" if T0 is None else f" (originally {T0:.4g} s)"
         ax.set_title(f"{self.path.name} retimed: {self.duration:.4g} s{was}")

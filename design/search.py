@@ -339,6 +339,11 @@ class SizingResult(DesignResult):
         colours = ["tab:red" if v < 0 else "tab:green" for v in values]
         bars = ax.bar(range(len(values)), values, width=0.6, color=colours, label=label or HIDDEN, **kwargs)
         ax.bar_label(bars, fmt="%.3g", fontsize=8)
+        # At least a degree, a millimetre or 0.01 of s tall: a margin of 1e-9 (a binding limit) is drawn
+        # as the near-zero it is, not stretched to fill the axes.
+        lo, hi = min([0.0, *values]), max([0.0, *values])
+        span = max(hi - lo, {"deg": 1.0, "mm": 1.0, "1": 0.01}.get(shown, 0.0))
+        ax.set_ylim(lo - (0.12 * span if lo < 0 else 0.0), max(hi, lo + span) + 0.12 * span)
         ax.set_xlim(-0.8, len(values) - 0.2)
         ax.axhline(0, color="k", lw=0.8)
         ax.set_xticks(range(len(values)), ticks, fontsize=8)

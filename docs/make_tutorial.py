@@ -1,6 +1,7 @@
 """Write docs/tutorial.ipynb from docs/tutorial.py (jupytext, percent format), executed.
 
     python docs/make_tutorial.py            # regenerate and execute; prints the time it took
+    python docs/make_tutorial.py --no-write # execute only (bench.docs times it so)
 
 The .py is the source you edit; the .ipynb is generated from it, with its outputs, and
 committed, so that the documentation site shows the figures (tests/test_docs.py checks
@@ -66,9 +67,17 @@ def write(nb, path: Path = NOTEBOOK) -> None:
     tmp.replace(path)
 
 
-def main() -> int:
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--no-write", action="store_true", help="execute it and print the time, but write nothing")
+    args = ap.parse_args(argv)
     t0 = time.perf_counter()
     nb = execute(from_source())
+    if args.no_write:
+        print(f"executed {SOURCE.name} in {time.perf_counter() - t0:.1f} s; wrote nothing")
+        return 0
     write(nb)
     print(
         f"wrote {NOTEBOOK.relative_to(Path.cwd()) if NOTEBOOK.is_relative_to(Path.cwd()) else NOTEBOOK} "

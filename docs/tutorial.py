@@ -25,9 +25,9 @@
 # 6. the same run on MuJoCo, an independent multibody plant, and the difference;
 # 7. a control law of your own, on both plants and exported to C.
 #
-# It runs top to bottom in 27 s on a 2-core machine (the CI's, nothing else running:
-# `time python docs/make_tutorial.py` executes it); on the very first run of the
-# toolkit there, part of that is compiling the C libraries it caches. The test suite
+# Its time, from an empty compile cache and from a warm one, is in [the timings](timings.md),
+# on the machine of that table (`python docs/make_tutorial.py` executes it and prints the
+# time); on the very first run, part of it is compiling the C libraries it caches. The test suite
 # executes it (`tests/test_docs.py`) and checks the numbers it prints, so what you read
 # here is what the code does today. Get it as a notebook, [tutorial.ipynb](tutorial.ipynb),
 # or as its jupytext source, [tutorial.py](tutorial.py).

@@ -69,7 +69,15 @@ def stick_frames(geom, poses):
         ax.set_xlim(-0.9, 0.9)
         ax.set_ylim(-0.9, 0.9)
         ax.set_zlim(0, 0.6)
-        ax.set_box_aspect((1.8, 1.8, 0.6))
+        ax.set_box_aspect((1.8, 1.8, 0.6), zoom=1.0)
+        ax.set_xticks([-0.8, -0.4, 0, 0.4, 0.8])  # at the default density the tick labels run together
+        ax.set_yticks([-0.8, -0.4, 0, 0.4, 0.8])
+        ax.set_zticks([0, 0.3, 0.6])
+        ax.tick_params(labelsize=8)
+        ax.set_xlabel("x (m)", fontsize=9)
+        ax.set_ylabel("y (m)", fontsize=9)
+        ax.set_zlabel("z (m)", fontsize=9)
+        fig.subplots_adjust(left=0, right=0.94, bottom=0.04, top=1)  # the robot larger in its frame
         fig.canvas.draw()
         frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
         plt.close(fig)

@@ -297,9 +297,9 @@ def _figure(df: pd.DataFrame, rs, ls, path):
         ("peak_force_N", "peak prismatic effort (N)", True),
         ("d_max_m", "least d_max (m)", False),
     )
-    fig, axes = plt.subplots(1, 4, figsize=(18, 4.6), constrained_layout=True)
+    fig, axes = plt.subplots(2, 2, figsize=(12, 9), constrained_layout=True)
     shape = (len(ls), len(rs))
-    for ax, (col, label, log) in zip(axes, panels):
+    for ax, (col, label, log) in zip(axes.flat, panels):
         Z = df[col].to_numpy(dtype=float).reshape(shape)
         norm = LogNorm(vmin=max(np.nanmin(Z), 1e-9), vmax=np.nanmax(Z)) if log else None
         mesh = ax.pcolormesh(rs, ls, Z, shading="nearest", cmap="viridis", norm=norm)
@@ -307,15 +307,16 @@ def _figure(df: pd.DataFrame, rs, ls, path):
         for name, marker, color in (("certified", "o", "white"), ("singular", "x", "red"), ("neither", ".", "k")):
             sub = df[df.region == name]
             ax.scatter(sub.r_m, sub.l_m, marker=marker, s=28, c=color, label=name, linewidths=1.2)
-        ax.axvline(0.05, color="0.6", lw=0.8, ls=":")
+        ax.axvline(0.05, color="0.6", lw=1.2, ls=":", label="r = |P_xy| of the path")
         ax.set_xlabel("r (m)")
         ax.set_ylabel("l (m)")
         ax.set_title(label, fontsize=10)
-    axes[0].legend(fontsize=8, loc="upper right", facecolor="0.8", framealpha=0.9)
-    fig.suptitle(
-        "Designs on the circle (orientation scale 0.2), each at its least d_max: o certified, x singular "
-        "(s changes sign), . neither; dotted: r = |P_xy| of the path"
-    )
+    handles, labels = axes.flat[0].get_legend_handles_labels()  # one legend, beneath, off the grid
+    labels = [
+        {"singular": "singular (s changes sign)", "neither": "neither (another limit broken)"}.get(k, k) for k in labels
+    ]
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=9, facecolor="0.85")
+    fig.suptitle("Designs on the circle (orientation scale 0.2), each at its least d_max")
     return save_figure(fig, path)
 
 

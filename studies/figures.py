@@ -14,6 +14,7 @@ import numpy as np
 
 from rprs.control import CONTROLLERS, Circle, Disturbances, Polygon, simulate
 from rprs.dynamics.params import DESIGNS
+from rprs.util.figures import log_floor
 
 from ._io import pyplot, run_study, save_figure
 
@@ -35,20 +36,23 @@ def tracking_figure(results: dict, title: str):
     """3-D path and each coordinate against time; results maps controller -> SimulationResult."""
     plt = pyplot()
     fig = plt.figure(figsize=(13, 7.5), constrained_layout=True)
-    grid = fig.add_gridspec(3, 4)
+    # A spacer column between the 3-D axes and the panels: constrained layout does not see the
+    # 3-D axes' z label and tick labels, which stand out to the right of its box.
+    grid = fig.add_gridspec(3, 5, width_ratios=[1, 1, 0.12, 1, 1])
     ax3 = fig.add_subplot(grid[:, :2], projection="3d")
     ref = next(iter(results.values()))
     ax3.plot(*(1e3 * ref.mu_r[:, :3].T), "k--", lw=1.5, label="desired")
     for c, r in results.items():
         ax3.plot(*(1e3 * r.mu[:, :3].T), color=COLORS[c], lw=1, label=c.upper())
-    ax3.set_xlabel("x (mm)")
-    ax3.set_ylabel("y (mm)")
-    ax3.set_zlabel("z (mm)")
-    ax3.legend()
+    ax3.set_box_aspect(None, zoom=0.9)  # the labels inside the axes' box
+    ax3.set_xlabel("x (mm)", labelpad=8)
+    ax3.set_ylabel("y (mm)", labelpad=8)
+    ax3.set_zlabel("z (mm)", labelpad=8)
+    ax3.legend(loc="upper left")
     names = ["x (mm)", "y (mm)", "z (mm)", "alpha (deg)", "beta (deg)", "gamma (deg)"]
     scale = [1e3] * 3 + [180 / np.pi] * 3
     for j in range(6):
-        ax = fig.add_subplot(grid[j % 3, 2 + j // 3])
+        ax = fig.add_subplot(grid[j % 3, 3 + j // 3])
         ax.plot(ref.t, scale[j] * ref.mu_r[:, j], "k--", lw=1.2)
         for c, r in results.items():
             ax.plot(r.t, scale[j] * r.mu[:, j], color=COLORS[c], lw=0.8)
@@ -68,9 +72,16 @@ def error_figure(runs: dict):
         for c in CONTROLLERS:  # the crossings marked are PC's, as they always were
             r = runs[(path, c, "disturbed")]
             r.plot("errors", ax=axes[:, col], label=c.upper(), marks=c == "pc", color=COLORS[c], lw=0.8)
-        axes[0, col].set_title(f"{path} (dotted: forward-singularity crossings)")
+        axes[0, col].set_title(f"{path} (dotted: PC's forward-singularity crossings)")
+        axes[0, col].set_xlabel("")  # t is shared with the panel below
         for ax in axes[:, col]:
             ax.set_yscale("log")
+            log_floor(ax, after=1.0)  # the errors start at zero
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    for ax in axes.flat:  # one legend for all four, beneath them, off the data
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=9)
     fig.suptitle("Fig. 7: norms of the pose errors against time (paper-W3, disturbances on, seed 0)")
     return fig
 

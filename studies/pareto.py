@@ -307,7 +307,7 @@ def front_figure(df: pd.DataFrame):
     fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=9, frameon=False)
     fig.suptitle(
         "Certified Pareto fronts (NSGA-II over size, peak torque, peak force) beside paper-W3, whose "
-        "peaks are those of its singularity crossings (log scales)",
+        "peaks are those of its singularity crossings (effort axes on log scales)",
         fontsize=10,
     )
     return fig

@@ -20,7 +20,7 @@ import pandas as pd
 
 from rprs.control import CONTROLLERS, Circle, Gains, RunSpec, run_batch
 from rprs.control.batch import RunList
-from rprs.util.figures import column_label
+from rprs.util.figures import column_label, log_floor
 from rprs.util.parallel import open_executor
 
 from ._io import markdown_table, pyplot, run_study, save_figure, write_text
@@ -125,6 +125,14 @@ def _markdown(df, quick) -> str:
     return "\n".join(md)
 
 
+def _sweep_label(sweep: str) -> str:
+    """A swept value as a name and its unit: "payload (kg)", "omega (rad/s)", "factor on K (1)"."""
+    unit = UNITS[sweep.split("_")[0]]
+    if sweep.startswith("gain_"):
+        return f"factor on {sweep[len('gain_') :]} (1)"
+    return column_label(sweep, unit)  # "payload_kg" -> "payload (kg)"
+
+
 def _figures(df, outcomes: RunList, out):
     plt = pyplot()
     styles = {c: {"color": color, "label": c.upper()} for c, color in COLORS.items()}
@@ -132,13 +140,21 @@ def _figures(df, outcomes: RunList, out):
     paths = []
     for fig_no, metric, label in ((8, "kappa_rms_mm", "kappa_rms (mm)"), (9, "phi_rms_deg", "phi_rms (deg)")):
         n = len(sweeps)
-        fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.4), constrained_layout=True)
-        for k, (ax, sweep) in enumerate(zip(np.atleast_1d(axes), sweeps)):
-            unit = UNITS[sweep.split("_")[0]]
+        cols = min(n, 3)
+        rows = -(-n // cols)
+        fig, axes = plt.subplots(rows, cols, figsize=(3.8 * cols, 3.1 * rows + 0.5), constrained_layout=True)
+        axes = np.atleast_1d(axes).ravel()
+        for ax, sweep in zip(axes, sweeps):
             outcomes.where(sweep=sweep).plot("value", metric, "controller", ax=ax, styles=styles)
-            ax.set_xlabel(column_label(sweep, unit))  # "payload (kg)": the swept value's name and unit
-            if k:
-                ax.get_legend().remove()  # one legend, on the first
+            ax.set_xlabel(_sweep_label(sweep))
+            ax.get_legend().remove()  # one legend for the figure, beneath it
+            if sweep.startswith("gain_"):  # not every law has every gain
+                laws = [c.upper() for c, gains in GAINS_OF.items() if sweep[len("gain_") :] in gains]
+                ax.set_title(f"{sweep[len('gain_') :]}: {', '.join(laws)} only", fontsize=9)
+        for ax in axes[n:]:
+            ax.set_axis_off()
+        handles = [plt.Line2D([], [], marker="o", **styles[c]) for c in CONTROLLERS]
+        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=9)
         fig.suptitle(f"Fig. {fig_no}: {label} against each swept parameter (circle, paper-W3)")
         paths.append(save_figure(fig, out / f"fig{fig_no}_{metric}.png"))
     # Figs 10-11: error norms against time for the extremes of each physical sweep.
@@ -147,13 +163,20 @@ def _figures(df, outcomes: RunList, out):
         (10, "position_error", "|p_r - p| (mm)"),
         (11, "orientation_error", "|o_r - o| (deg)"),
     ):
-        fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), constrained_layout=True)
+        fig, axes = plt.subplots(1, 3, figsize=(13, 4.0), constrained_layout=True)
         for ax, sweep in zip(axes, ("estimate_scale", "payload_kg", "omega_rad_s")):
             mine = pc.where(sweep=sweep)
+            name, unit = _sweep_label(sweep).rsplit(" (", 1)
+            unit = unit.rstrip(")")
             for o in (mine[0], mine[-1]) if mine else ():
-                o.plot(panel, ax=ax, label=f"{sweep} = {dict(o.spec.labels)['value']}", marks=False)
+                value = dict(o.spec.labels)["value"]
+                o.plot(panel, ax=ax, label=f"{name} = {value:g}" + ("" if unit == "1" else f" {unit}"), marks=False)
             ax.set_yscale("log")
-            ax.set_title(f"PC, {sweep}")
+            log_floor(ax, after=0.5)  # the errors start at zero
+            ax.set_title(f"PC, {name} at its two ends")
+            if ax.get_legend() is not None:  # beneath the axes, off the data
+                ax.get_legend().remove()
+            ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, fontsize=8)
         fig.suptitle(f"Fig. {fig_no}: {label} against time, PC at the ends of each sweep")
         paths.append(save_figure(fig, out / f"fig{fig_no}_{panel}.png"))
     return paths

@@ -543,12 +543,20 @@ def tracking_figure(outcomes, tasks):
             name = f"{lab['robot']} {o.spec.controller.upper()}"
             o.plot("errors", ax=axes[:, j], label=name, **style)
         axes[0, j].set_title(f"{task} (6-UPS 0.30 m higher), deterministic, CasADi plant", fontsize=10)
-        axes[0, j].legend(fontsize=8, ncol=2)
+        axes[0, j].set_xlabel("")  # t is shared with the panel below
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    for ax in axes.flat:  # one legend for the figure, beneath it, off the data
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
+    fig.suptitle("The pose errors' norms against time: 6-UPS (solid) and 3-RPRS (dashed), each controller")
     return fig
 
 
 def _draw(ax, geom, mu, title: str, highlight=()):
     """A 6-UPS design at a pose: the base and platform hexagons, the legs (those in ``highlight`` in red)."""
+    from matplotlib.ticker import MaxNLocator
+
     A = geom.base_joints
     B = UPS.ik(np.asarray(mu, dtype=float), geom).B
     for pts, color in ((A, "0.4"), (B, "tab:olive")):
@@ -567,6 +575,9 @@ def _draw(ax, geom, mu, title: str, highlight=()):
     ax.set_xlim(-reach, reach)
     ax.set_ylim(-reach, reach)
     ax.set_zlim(0, 1e3 * (float(mu[2]) + 0.05))
+    for axis in (ax.xaxis, ax.yaxis):  # fewer ticks: at the default density their labels run together
+        axis.set_major_locator(MaxNLocator(5))
+    ax.tick_params(labelsize=8)
 
 
 def design_figure(designs: dict):
@@ -583,7 +594,7 @@ def design_figure(designs: dict):
             res.geometry,
             w.pose,
             f"sized for {task}: R_b + R_p + L_min + stroke = {res.objective:.3f} m\n"
-            f"at its least leg clearance (legs {' and '.join(map(str, w.legs or ()))}, "
+            f"at its least leg clearance (legs {' and '.join(map(str, w.legs or ()))}, in red, "
             f"{1e3 * w.margin:.2f} mm beyond {1e3 * S1_LIMITS.clearance:g} mm)\npose ({pose}) mm, deg",
             highlight=w.legs or (),
         )

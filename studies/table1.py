@@ -169,20 +169,26 @@ def main(out_dir="results", budget="full", scheduler=None) -> list[Path]:
 def _convergence_figure(searches, path):
     """The best feasible size per generation of every search (``SizingResult.plot``'s history), on one axes."""
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(10, 4.5), constrained_layout=True)
     for (ws, method, bound), res in searches.items():
         res.plot(
             "history", ax=ax, label=f"{ws} {method.upper()} (d_max < {bound:g} m)", ls="-" if method == "ga" else "--"
         )
+    handles, labels = ax.get_legend_handles_labels()
+    labels = ["certified design (dotted, its search's colour)" if k == "certified design" else k for k in labels]
+    ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)  # off the curves
     ax.set_title("Geometry optimisation: convergence")
     return save_figure(fig, path)
 
 
 def _margins_figure(ours, path):
     """s(mu) over each workspace's xy at mid height, our design above the paper's."""
+    from matplotlib.colors import TwoSlopeNorm
+
     plt = pyplot()
     fig, axes = plt.subplots(2, 3, figsize=(12, 7.5), constrained_layout=True)
     cs = None
+    norm = TwoSlopeNorm(vmin=-1, vcenter=LIMITS.s_min, vmax=1.5)
     for j, (ws, box) in enumerate(WORKSPACES.items()):
         designs = [
             ("ours", None if ws not in ours else Geometry(ours[ws]["r_m"], ours[ws]["l_m"], ours[ws]["d_max_m"])),
@@ -200,7 +206,8 @@ def _margins_figure(ours, path):
             zmid = 0.5 * (box.zmin + box.zmax)
             mu = np.stack([X, Y, np.full_like(X, zmid), 0 * X, 0 * X, 0 * X], axis=-1)
             s = np.clip(kin.margins(mu, geom, LIMITS)["singularity"] + LIMITS.s_min, -1, 1.5)
-            cs = ax.contourf(X, Y, s, levels=np.linspace(-1, 1.5, 26), cmap="RdBu")
+            # red below the limit s_min, blue above it (white at s_min itself)
+            cs = ax.contourf(X, Y, s, levels=np.linspace(-1, 1.5, 26), cmap="RdBu", norm=norm)
             ax.contour(X, Y, s, levels=[LIMITS.s_min], colors="k", linewidths=1)
             ax.plot(
                 [box.xmin, box.xmax, box.xmax, box.xmin, box.xmin],

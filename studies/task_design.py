@@ -401,7 +401,11 @@ def s_figure(designs: dict, paths: dict, scale: float):
         ax.set_xlabel("t (s)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=1, frameon=False)
-    axes[0].set_ylabel("s = det J / det J(home), along the reference")
+    axes[0].set_ylabel("s = det J / det J(home) (1)")
+    fig.suptitle(
+        "The singularity margin s along each reference path: paper-W3 and the design certified for both paths",
+        fontsize=10,
+    )
     return fig
 
 

@@ -115,9 +115,10 @@ def test_a_front_is_certified_nondominated_and_reproducible(front):
     assert len(nondominated(F)) == len(F)
     from rprs.util.parallel import PoolExecutor
 
-    with PoolExecutor(2) as pool:  # the population and the exact fronts cut over a pool: the same front, bit for bit
+    with PoolExecutor(2) as pool:  # the population, certificates, polishes and exact fronts over a pool: the same front
         again = pareto(PathTask(SHORT), ("size", "torque"), seed=3, pop=16, generations=25, executor=pool)
     assert [p.as_dict() for p in again.front] == [p.as_dict() for p in front.front]
+    assert again.evaluations == front.evaluations  # the polishes' evaluations in the workers are counted too
     for p in front.front:  # the reported torque is the exact peak over every 1 ms sample
         assert p.objectives["torque"] == pytest.approx(
             efforts(TaskSamples.from_path(SHORT), p.geometry).peak_torque[0], rel=1e-12

@@ -222,7 +222,7 @@ def test_a_fronts_table_is_front_csv(front, tmp_path):
 
 def test_a_fronts_figure_draws_the_front(front):
     fig = front.plot(marks=[("a mark", {"size": 0.5, "margin": 0.5})])
-    assert units_of(fig) == [("m", "s")]  # margin: s itself
+    assert units_of(fig) == [("m", "1")]  # margin: the least s, a pure number
     dots = fig.axes[0].get_lines()[0]
     assert np.allclose(dots.get_xdata(), [p.objectives["size"] for p in front.front])
     assert np.allclose(dots.get_ydata(), [p.objectives["margin"] for p in front.front])

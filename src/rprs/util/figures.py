@@ -90,6 +90,19 @@ def legend(ax, **kw) -> None:
         ax.legend(**({"fontsize": 8} | kw))
 
 
+def log_floor(ax, after: float) -> None:
+    """The bottom of a log axes just under its lines' lowest value from x = ``after`` on: a pose error that
+    starts at zero would otherwise stretch the axis decades down (the lines themselves are not changed)."""
+    import numpy as np
+
+    lines = [ln for ln in ax.get_lines() if len(ln.get_xdata()) > 2]  # not the marks (axvline: 2 points)
+    values = [np.asarray(ln.get_ydata(), float)[np.asarray(ln.get_xdata(), float) >= after] for ln in lines]
+    low = np.concatenate(values) if values else np.empty(0)
+    low = low[np.isfinite(low) & (low > 0)]
+    if low.size:
+        ax.set_ylim(bottom=0.7 * low.min())
+
+
 def with_unit(name: str, unit: str) -> str:
     """An axis label: "name (unit)"; a dimensionless quantity's unit is "1"."""
     return f"{name} ({unit or '1'})"
@@ -105,4 +118,15 @@ def column_label(column: str, unit: str | None) -> str:
     return with_unit(name, unit)
 
 
-__all__ = ["TAG", "new_figure", "stacked", "in_a_row", "panel_axes", "once", "legend", "with_unit", "column_label"]
+__all__ = [
+    "TAG",
+    "new_figure",
+    "stacked",
+    "in_a_row",
+    "panel_axes",
+    "once",
+    "legend",
+    "log_floor",
+    "with_unit",
+    "column_label",
+]
