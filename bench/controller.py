@@ -145,7 +145,7 @@ def main():
         record(
             f"the exported {c.upper()} law, a step in a tight C loop",
             f"{ns:.0f} ns ({f['total']} FLOPs)",
-            baseline=f"CasADi's own generated code, mapped: {base / ns:.2f}x the time",
+            baseline=f"CasADi's own generated code, mapped over the same steps: {base:.0f} ns",
         )
     print(
         "vs CasADi map: the same law compiled by the toolkit's usual codegen (rprs.dynamics.codegen, -O2) and "
@@ -204,6 +204,11 @@ def in_the_loop(geom, design: str, path_name: str, python: bool) -> None:
             if python:
                 tp, _ = best_of(lambda: run(law=law.stepped(), mujoco_loop="python"), 1)
                 row += f" {tp:17.2f}"
+                record(
+                    f"the exported PC law stepped from Python, {plant} plant, {path_name} {the_path.duration:g} s",
+                    f"{tp:.2f} s ({tp / tb:.0f}x)",
+                    baseline=f"the built-in law in the compiled loop: {tb:.2f} s",
+                )
             print(row + ("" if in_c.completed else f"  (stopped at {in_c.stop.time:.3f} s, as the built-in law's run)"))
     print("ratio: the C law's time over the built-in law's, both in the compiled loop; target at most 2x")
 

@@ -14,10 +14,12 @@ from its measurement without the test saying so. Run it with nothing else runnin
 load it saw is printed with the table.
 
 Sections: ``first-run`` (what each first command costs with an empty compile cache, and
-the next run), ``studies`` (each study, full and --quick), ``cluster`` (--scheduler local:2
-against the default), ``benchmarks`` (each ``python -m bench.X``'s headline figures, as it
+the next run), ``commands`` (the longer commands the docs show, the cache warm),
+``studies`` (each study, full and --quick), ``cluster`` (--scheduler local:2 against the
+default), ``benchmarks`` (each ``python -m bench.X``'s headline figures, as it
 records them, beside its baseline and target, with the verdict). Files go to a temporary
-folder; an interrupted run (Ctrl-C, SIGTERM) writes nothing.
+folder. Each section is written as soon as it is measured (every file through a temporary
+name), so a run that is interrupted or fails keeps the sections before it.
 """
 
 from __future__ import annotations
@@ -67,6 +69,17 @@ FIRST_RUN = [  # (command, what it compiles on a fresh machine)
     (["rprs", "model", *POSE, "--formulation", "lagrange", "--compiled"], "the Lagrange model"),
     ([PY, "docs/make_tutorial.py", "--no-write"], "what its cells use (in its kernel, not counted here)"),
 ]
+COMMANDS = [  # the commands the docs name that take longer than a few seconds, from a warm cache
+    ["rprs", "optimize", "--workspace", "W1"],
+    ["rprs", "optimize", "--path", "polygon"],
+    ["rprs", "optimize", "--path", "polygon", "--objectives", "size,torque"],
+    ["rprs", "optimize", "--robot", "ups", "--workspace", "S1"],
+    ["rprs", "optimize", "--robot", "ups", "--path", "polygon"],
+    ["rprs", "effort", "--path", "polygon", "--design", "vp"],
+    ["rprs", "retime", "--path", "polygon", "--design", "vp", "--max-torque", "6", "--max-force", "80"],
+    ["rprs", "simulate", "--path", "polygon", "--design", "vp", "--controller", "pc"],
+    ["rprs", "simulate", "--path", "polygon", "--design", "vp", "--controller", "pc", "--plant", "mujoco"],
+]
 STUDIES = [
     "table1",
     "table4",
@@ -98,9 +111,10 @@ BENCHMARKS = [
     ["pareto", "--objectives", "size,torque"],
     ["sweep"],
 ]
-SECTIONS = ("first-run", "studies", "cluster", "benchmarks")
+SECTIONS = ("first-run", "commands", "studies", "cluster", "benchmarks")
 TITLES = {
     "first-run": "The first run and the next",
+    "commands": "The longer commands",
     "studies": "The studies",
     "cluster": "A local Dask cluster against the default",
     "benchmarks": "The benchmarks",
@@ -160,6 +174,15 @@ def first_run(work: Path) -> list[dict]:
     return rows
 
 
+def commands(work: Path) -> list[dict]:
+    rows: list[dict] = []
+    for cmd in COMMANDS:
+        out = ["--out", str(work / f"out-{len(rows)}.csv")] if "retime" in cmd else []
+        wall, _ = _run(cmd + out, work)
+        rows.append({"command": " ".join(cmd), "wall": wall})
+    return rows
+
+
 def studies(work: Path) -> list[dict]:
     rows = []
     for name in STUDIES:
@@ -197,7 +220,13 @@ def machine() -> dict:
     return {"cores": os.cpu_count(), "cpu": cpu_name(), "arch": platform.machine(), "system": platform.system()}
 
 
-MEASURE = {"first-run": first_run, "studies": studies, "cluster": cluster, "benchmarks": benchmarks}
+MEASURE = {
+    "first-run": first_run,
+    "commands": commands,
+    "studies": studies,
+    "cluster": cluster,
+    "benchmarks": benchmarks,
+}
 
 
 def measure(section: str, work: Path) -> dict:
@@ -252,6 +281,9 @@ def render(section: str, data: dict) -> str:
         body = [
             [f"`{r['command']}`", _s(r["first"]), _s(r["next"]), _compiled(r["compiles"], r["libraries"])] for r in rows
         ]
+    elif section == "commands":
+        head = ["command", "wall clock"]
+        body = [[f"`{r['command']}`", _s(r["wall"])] for r in rows]
     elif section == "studies":
         head = ["command", "full", "`--quick`"]
         body = [[f"`{r['command']}`", _s(r["full"]), _s(r["quick"])] for r in rows]
@@ -286,8 +318,8 @@ def page(all_data: dict) -> str:
         "in the same run) hold better. The machine of a table is the one its first line names.\n",
     ]
     for section in SECTIONS:
-        if section in all_data:
-            parts.append(f"## {TITLES[section]}\n\n" + render(section, all_data[section]))
+        body = render(section, all_data[section]) if section in all_data else "*Not measured yet.*\n"
+        parts.append(f"## {TITLES[section]}\n\n" + body)
     return "\n".join(parts)
 
 
@@ -296,8 +328,10 @@ def include(text: str, all_data: dict) -> str:
 
     def sub(m):
         section = m.group(2)
-        if section not in all_data:
-            raise SystemExit(f"bench.docs: a region names section {section!r}, which has no measurement")
+        if section not in SECTIONS:
+            raise SystemExit(f"bench.docs: a region names section {section!r}; the sections are {', '.join(SECTIONS)}")
+        if section not in all_data:  # tests/test_timings.py fails until it is measured
+            return m.group(1) + f"*Not measured yet: `python -m bench.docs --only {section}`.*\n" + m.group(4)
         return m.group(1) + region(section, all_data[section]) + m.group(4)
 
     return REGION.sub(sub, text)
@@ -325,21 +359,27 @@ def main(argv=None) -> int:
     if unknown := set(only) - set(SECTIONS):
         ap.error(f"--only: no section {', '.join(sorted(unknown))}; choose from {', '.join(SECTIONS)}")
     all_data = json.loads(DATA.read_text()) if DATA.exists() else {}
-    if not args.render:
-        work = _workdir()
-        try:
-            for section in only:
-                all_data[section] = measure(section, work)  # kept in memory: an interrupted run writes nothing
-        except KeyboardInterrupt:
-            print("bench.docs: interrupted; nothing written", file=sys.stderr)
-            return 130
-        finally:
-            import shutil
+    if args.render:
+        _report(write_all(all_data))
+        return 0
+    work = _workdir()
+    try:
+        for section in only:  # each section written as soon as it is measured, every file whole
+            all_data[section] = measure(section, work)
+            _report(write_all(all_data))
+    except KeyboardInterrupt:
+        print("bench.docs: interrupted; the sections measured before it are written, this one is not", file=sys.stderr)
+        return 130
+    finally:
+        import shutil
 
-            shutil.rmtree(work, ignore_errors=True)
-    for p in write_all(all_data):
-        print(f"wrote {p.relative_to(ROOT)}")
+        shutil.rmtree(work, ignore_errors=True)
     return 0
+
+
+def _report(paths) -> None:
+    for p in paths:
+        print(f"wrote {p.relative_to(ROOT)}", flush=True)
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ def main():
     ap.add_argument("--no-mujoco", action="store_true", help="leave out the MuJoCo plant's figure")
     args = ap.parse_args()
     warnings.filterwarnings("ignore", message="platform inertia")
-    from rprs.control import Circle, Disturbances, Gains, RunSpec, run_batch, simulate
+    from rprs.control import PC, Circle, Disturbances, RunSpec, run_batch, simulate
     from rprs.control.plants import closed_loop
     from rprs.dynamics import codegen
     from rprs.dynamics.params import DESIGNS, TABLE2, Friction
@@ -50,12 +50,12 @@ def main():
     step = codegen.compile_library([loop.step], "rprs_closed_loop_step")[0]
     t = np.arange(args.baseline_steps) * 1e-3
     mu_r, dmu_r, ddmu_r = Circle()(t)
-    x, E, Z = np.r_[mu_r[0], np.zeros(6)], np.zeros(6), np.zeros(6)
-    p, ph, fr, g = TABLE2.vector(), TABLE2.scaled(0.9).vector(), Friction().vector(), Gains().vector("pc")
+    x, state = np.r_[mu_r[0], np.zeros(6)], np.zeros(PC.n_state)  # PC's state: the integral and the observer's
+    p, ph, fr, g = TABLE2.vector(), TABLE2.scaled(0.9).vector(), Friction().vector(), PC.vector(None)
     geo = geom.vector()
     start = time.perf_counter()
     for k in range(args.baseline_steps):
-        x, E, Z, *_ = step(x, E, Z, np.r_[mu_r[k], dmu_r[k], ddmu_r[k]], np.zeros(12), np.zeros(6), geo, p, ph, fr, g)
+        x, state, *_ = step(x, state, np.r_[mu_r[k], dmu_r[k], ddmu_r[k]], np.zeros(12), np.zeros(6), geo, p, ph, fr, g)
     naive = (time.perf_counter() - start) * 100_000 / args.baseline_steps
     workers = os.cpu_count() or 1
     start = time.perf_counter()

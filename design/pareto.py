@@ -315,7 +315,7 @@ def pareto(
         idx = np.flatnonzero(ok)[nondominated(Fp[ok])]
         rows = problem.designs(Xp)
         # each design with its certificate (its task variables from the whole task, where sized)
-        for i, (row, rep) in zip(idx, _fan_out(problem, executor, _certified, [task] * len(idx), rows[idx])):
+        for i, (row, rep) in zip(idx, _fan_out(problem, executor, certified, [task] * len(idx), rows[idx])):
             rows[i], report_of[i] = row, rep
         grew = terms.refine(rows[idx], rtol=PEAK_RTOL)  # its figures are taken exactly below
         broken_any = False
@@ -438,10 +438,6 @@ def _polished(points, problem, terms, names, limits, task, known, executor=None)
     if rep is not None and rep.feasible:
         candidates.append((x, rep))
     return _exact_front(candidates, terms, names, limits, known, executor)
-
-
-def _certified(problem: SizingProblem, task, row) -> tuple:
-    return certified(problem, task, row)
 
 
 def _polished_one(problem: SizingProblem, task, x, caps, ftol) -> tuple:

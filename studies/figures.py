@@ -14,7 +14,7 @@ import numpy as np
 
 from rprs.control import CONTROLLERS, Circle, Disturbances, Polygon, simulate
 from rprs.dynamics.params import DESIGNS
-from rprs.util.figures import log_floor
+from rprs.util.figures import legend_beneath, log_floor
 
 from ._io import pyplot, run_study, save_figure
 
@@ -77,11 +77,7 @@ def error_figure(runs: dict):
         for ax in axes[:, col]:
             ax.set_yscale("log")
             log_floor(ax, after=1.0)  # the errors start at zero
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    for ax in axes.flat:  # one legend for all four, beneath them, off the data
-        if ax.get_legend() is not None:
-            ax.get_legend().remove()
-    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=9)
+    legend_beneath(fig, axes)
     fig.suptitle("Fig. 7: norms of the pose errors against time (paper-W3, disturbances on, seed 0)")
     return fig
 

@@ -42,6 +42,7 @@ from rprs.design.search import design_of, optimize, sized_for_task
 from rprs.dynamics.effort import TaskSamples, efforts
 from rprs.dynamics.paths import Circle, Polygon, shifted
 from rprs.dynamics.robot import get
+from rprs.util.figures import legend_beneath
 from rprs.util.parallel import open_executor
 
 from . import table4 as table4_study
@@ -544,11 +545,7 @@ def tracking_figure(outcomes, tasks):
             o.plot("errors", ax=axes[:, j], label=name, **style)
         axes[0, j].set_title(f"{task} (6-UPS 0.30 m higher), deterministic, CasADi plant", fontsize=10)
         axes[0, j].set_xlabel("")  # t is shared with the panel below
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    for ax in axes.flat:  # one legend for the figure, beneath it, off the data
-        if ax.get_legend() is not None:
-            ax.get_legend().remove()
-    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
+    legend_beneath(fig, axes, fontsize=8)
     fig.suptitle("The pose errors' norms against time: 6-UPS (solid) and 3-RPRS (dashed), each controller")
     return fig
 

@@ -163,11 +163,14 @@ def add_scheduler(p, what: str = "evaluate") -> None:
     )
 
 
-def executor(args):
-    """The executor of --scheduler / --workers (a context manager; see rprs.util.parallel.open_executor)."""
+def executor(args, workers: int | None = None):
+    """The executor of --scheduler / --workers (a context manager; see rprs.util.parallel.open_executor);
+    ``workers`` processes when neither is given (None: this process)."""
     from rprs.util.parallel import open_executor
 
-    return open_executor(getattr(args, "scheduler", None), getattr(args, "workers", None))
+    given = getattr(args, "workers", None)
+    scheduler = getattr(args, "scheduler", None)
+    return open_executor(scheduler, given if given is not None or scheduler is not None else workers)
 
 
 def fail(args, payload: dict, message: str, reasons: dict | None = None) -> int:

@@ -97,7 +97,11 @@ def add(sub) -> None:
         + "; 0, SPEC's "
         "limit, for a workspace or an untimed pose list)",
     )
-    p.add_argument("--workers", type=c.count, help="processes evaluating the population (default: this process)")
+    p.add_argument(
+        "--workers",
+        type=c.count,
+        help="processes evaluating the population (default: this process; with --objectives, every core)",
+    )
     c.add_scheduler(p, "evaluate the population")
     p.add_argument(
         "--out",

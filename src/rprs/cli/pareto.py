@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 from . import _common as c
 
 
@@ -106,7 +108,8 @@ def _front(args, task, bounds, names, friction) -> int:
     tty_progress, done = c.progress_printer(
         args, lambda h: f"  generation {h['generation']:4d}: {h['feasible']} feasible in the population"
     )
-    with c.executor(args) as ex:
+    # A front on every core unless told otherwise: the same front, bit for bit, as in one process.
+    with c.executor(args, workers=os.cpu_count()) as ex:
         try:
             res = pareto(
                 task,

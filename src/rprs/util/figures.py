@@ -90,6 +90,19 @@ def legend(ax, **kw) -> None:
         ax.legend(**({"fontsize": 8} | kw))
 
 
+def legend_beneath(fig, axes, **kw) -> None:
+    """One legend for the figure, beneath its axes and off their data, in place of each axes' own: the
+    entries of the first axes (which every panel shares)."""
+    import numpy as np
+
+    axes = list(np.ravel(axes)) if not hasattr(axes, "get_legend") else [axes]
+    handles, labels = axes[0].get_legend_handles_labels()
+    for ax in axes:
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), **({"fontsize": 9} | kw))
+
+
 def log_floor(ax, after: float) -> None:
     """The bottom of a log axes just under its lines' lowest value from x = ``after`` on: a pose error that
     starts at zero would otherwise stretch the axis decades down (the lines themselves are not changed)."""
@@ -126,6 +139,7 @@ __all__ = [
     "panel_axes",
     "once",
     "legend",
+    "legend_beneath",
     "log_floor",
     "with_unit",
     "column_label",
