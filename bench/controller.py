@@ -97,7 +97,8 @@ def casadi_map_ns(law, folder: Path) -> float:
 
 def m7_estimate(flops: dict) -> tuple[float, float]:
     """Cycles a step on a Cortex-M7, (optimistic, pessimistic), from the operation counts and ``M7``."""
-    return tuple(sum(flops[k] * M7[k][i] for k in M7) for i in (0, 1))
+    lo, hi = (float(sum(flops[k] * M7[k][i] for k in M7)) for i in (0, 1))
+    return lo, hi
 
 
 def main():

@@ -408,7 +408,7 @@ class Search:
     task_sized: bool | None = None
 
     def run(self, task, **changes) -> SizingResult:
-        opts = {k: getattr(self, k) for k in self.__dataclass_fields__} | {"relax": False} | changes
+        opts: dict[str, Any] = {k: getattr(self, k) for k in self.__dataclass_fields__} | {"relax": False} | changes
         return optimize(task, **opts)
 
     @property

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from . import _common as c
 
@@ -204,7 +205,7 @@ def run(args) -> int:
             f"the fastest timing of {what} takes {res.duration * 1e3:.3g} ms, under two control periods "
             f"({MIN_SPAN * 1e3:g} ms): no controller can follow it; give a longer path or lower bounds",
         )
-    payload = res.as_dict() | {
+    payload: dict[str, Any] = res.as_dict() | {
         "design": c.design_label(args),
         "payload_kg": kg,
         "meets_bounds": meets,
