@@ -10,7 +10,7 @@ from conftest import VP, W3, random_reachable_poses
 from rprs.control import Disturbances, path, simulate
 from rprs.control import mujoco_plant as mp
 from rprs.dynamics import model
-from rprs.dynamics.params import TABLE2
+from rprs.dynamics.params import TABLE2, ReachLimits
 
 
 @pytest.mark.parametrize("geom", [W3, VP], ids=["paper-W3", "vp"])
@@ -166,9 +166,17 @@ def test_the_c_loop_continues_over_chunks_and_stops_itself():
     beyond = (s * s[0] < 0) | ~np.all(np.abs(rho) <= mp.RHO_LIMIT, axis=1)
     assert c[-1].stopped == len(c[-1].s) and beyond[-1] and not beyond[:-1].any()
     assert 4.3 < len(s) * 1e-3 < 4.5
+    # The two loops differ by rounding (libm's tanh against numpy's in the friction). Where s is within
+    # the reach limit the run is well conditioned and they agree to 1e-9; in the last samples, where s
+    # falls below s_min towards the singularity that stops the run, J's conditioning amplifies that
+    # difference by up to s0 / |s| (about 2000 at the last sample), and the bound grows with it there only
+    # (the last 0.43 s of the 4.39 s run).
+    s_py = np.concatenate([p.s for p in py])
+    amplified = np.where(np.abs(s_py) < ReachLimits().s_min, np.abs(s_py[0] / s_py), 1.0)
     for field in ("mu", "dmu", "tau", "eta", "rho", "s"):
         a, b = (np.concatenate([getattr(p, field) for p in parts]) for parts in (c, py))
-        assert a.shape == b.shape and np.abs(a - b).max() <= 1e-9 * max(1.0, np.abs(b).max())
+        err = np.abs(a - b).reshape(len(a), -1).max(axis=1)
+        assert a.shape == b.shape and np.all(err <= 1e-9 * max(1.0, np.abs(b).max()) * amplified), field
 
 
 def test_without_a_build_the_mujoco_plant_falls_back_to_the_python_loop(tmp_path):
