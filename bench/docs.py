@@ -147,7 +147,7 @@ def _run(cmd: list[str], cwd: Path, env: dict | None = None, out: Path | None = 
 
 
 def _workdir() -> Path:
-    """A temporary copy of what the docs' commands read (docs/ with its examples), with an empty results/."""
+    """A temporary folder, with an empty results/, where the commands run that write beside them."""
     tmp = Path(tempfile.mkdtemp(prefix="rprs-bench-docs-"))
     (tmp / "results").mkdir()
     return tmp

@@ -19,7 +19,7 @@ import warnings
 
 import numpy as np
 
-from bench import record
+from bench import record, verdict
 
 TARGET = 2.0  # the C loop's time a period over bare mj_step's
 
@@ -165,7 +165,7 @@ def main(argv=None):
     )
     print(
         f"  C loop / bare mj_step = {ratio:.2f}x against the target of {TARGET:g}x: "
-        f"{'met' if ratio <= TARGET else 'NOT met'}; {best['python'] / best['c']:.2f}x faster than the "
+        f"{verdict(ratio <= TARGET)}; {best['python'] / best['c']:.2f}x faster than the "
         f"Python loop"
     )
     print(

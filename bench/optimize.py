@@ -14,7 +14,7 @@ import argparse
 import math
 import time
 
-from bench import record
+from bench import record, verdict
 
 
 def main():
@@ -69,10 +69,10 @@ def main():
             )
             parts.append(
                 f"{full_t / fast_t:.1f}x faster, objective {100 * rel:+.4f} % against the full grid "
-                f"(target within 0.05 %: {'met' if abs(rel) <= 5e-4 else 'NOT met'})"
+                f"(target within 0.05 %: {verdict(abs(rel) <= 5e-4)})"
             )
         if name == "W1":
-            parts.append(f"{fast_t:.2f} s against the 5 s target: {'met' if fast_t <= 5 else 'NOT met'}")
+            parts.append(f"{fast_t:.2f} s against the 5 s target: {verdict(fast_t <= 5)}")
         if parts:
             print(f"  {name}: " + "; ".join(parts))
 

@@ -19,7 +19,7 @@ import warnings
 
 import numpy as np
 
-from bench import record
+from bench import record, verdict
 
 
 def main():
@@ -67,9 +67,8 @@ def main():
             f"  {mode:14s} {sec:6.2f} s per 100 s simulated ({sec / 1e5 * 1e6:5.1f} us a step), "
             f"{naive / sec:5.1f}x faster than the Python-loop baseline; the whole simulate() call, with "
             f"references, noise, guard and metrics (s and rho come out of the loop), {walls[mode]:.2f} s; "
-            f"target under 1 s: {'met' if sec < 1 else 'NOT met'}"
+            f"target under 1 s: {verdict(sec < 1)}"
         )
-    for mode, sec in timings.items():
         record(
             f"the closed loop, PC on the circle, {mode}, 100 s at 1 kHz",
             f"{sec:.2f} s ({sec / 1e5 * 1e6:.1f} us a step)",

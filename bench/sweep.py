@@ -37,8 +37,7 @@ def _runs(specs, workers):
 def sensitivity(quick: bool, workers: int) -> None:
     from studies import sensitivity as study
 
-    specs = study.specs(study.QUICK if quick else study.FULL, 10.0 if quick else None, range(3 if quick else 20))
-    wall, loops, n = _runs(specs, workers)
+    wall, loops, n = _runs(study.budget_specs("quick" if quick else "full"), workers)
     floor = loops / workers
     print(
         f"sensitivity sweep: {n} runs on {workers} processes, {wall:.1f} s ({n / wall:.2f} runs a second); "
@@ -56,7 +55,8 @@ def sensitivity(quick: bool, workers: int) -> None:
 
 
 def design_map(quick: bool, workers: int) -> None:
-    from rprs.control import Disturbances, RunSpec
+    import numpy as np
+
     from rprs.design import PathTask
     from rprs.util.parallel import open_executor
     from studies import design_map as study
@@ -66,8 +66,6 @@ def design_map(quick: bool, workers: int) -> None:
     rs, ls = study.grid(n)
     rl = [(r, l) for l in ls for r in rs]
     task = PathTask(study.PATH)
-    import numpy as np
-
     t0 = time.perf_counter()
     with open_executor(None, workers) as ex:
         sized = study.designs(task, np.array(rl), ex)
@@ -75,8 +73,7 @@ def design_map(quick: bool, workers: int) -> None:
         geoms = [g for g, _ in sized]
         study.peak_efforts(task, geoms, ex, 4 * workers)
     t2 = time.perf_counter()
-    specs = [RunSpec("pc", study.PATH, g, disturbances=Disturbances.off(), duration=duration) for g in geoms]
-    runs, loops, _ = _runs(specs, workers)
+    runs, loops, _ = _runs(study.run_specs(geoms, duration), workers)
     wall = t2 - t0 + runs
     floor = t2 - t0 + loops / workers
     print(

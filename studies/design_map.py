@@ -97,6 +97,14 @@ def peak_efforts(task, geoms, executor, chunks: int) -> tuple[np.ndarray, np.nda
     return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
 
 
+def run_specs(geoms, duration) -> list[RunSpec]:
+    """PC on the path for each design, deterministic (SPEC's mode without noise or disturbance)."""
+    return [
+        RunSpec("pc", PATH, g, disturbances=Disturbances.off(), duration=duration, labels=(("design", i),))
+        for i, g in enumerate(geoms)
+    ]
+
+
 def main(out_dir="results", budget="full", workers=None, scheduler=None) -> list[Path]:
     out = Path(out_dir)
     n = GRID["quick" if budget == "quick" else "full"]
@@ -119,10 +127,7 @@ def main(out_dir="results", budget="full", workers=None, scheduler=None) -> list
         )
         torque, force = peak_efforts(task, geoms, ex, chunks)
         base = [_design_row(i, g, rep, torque[i], force[i]) for i, (g, rep) in enumerate(sized)]
-        specs = [
-            RunSpec("pc", PATH, g, disturbances=Disturbances.off(), duration=duration, labels=(("design", i),))
-            for i, g in enumerate(geoms)
-        ]
+        specs = run_specs(geoms, duration)
         rows: dict[int, dict] = {}
 
         def save(i, outcome):  # every finished design is on disk at once

@@ -61,11 +61,16 @@ def specs(values, duration, seeds):
     return out
 
 
+def budget_specs(budget: str) -> list:
+    """The study's runs at a budget: "quick" (10 s runs, 3 seeds) or "full" (whole runs, 20 seeds)."""
+    quick = budget == "quick"
+    return specs(QUICK if quick else FULL, 10.0 if quick else None, range(3) if quick else range(20))
+
+
 def main(out_dir="results", budget="full", workers=None, scheduler=None) -> list[Path]:
     out = Path(out_dir)
     quick = budget == "quick"
-    values = QUICK if quick else FULL
-    all_specs = specs(values, 10.0 if quick else None, range(3) if quick else range(20))
+    all_specs = budget_specs(budget)
     rows: dict[int, dict] = {}
     runs_csv = out / "sensitivity.csv"
 
